@@ -1,0 +1,1 @@
+"""Shared pieces of zenav: topics, codec, bus, tick schedule, scenario, geometry, grid, sinks, metrics."""

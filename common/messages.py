@@ -1,0 +1,183 @@
+"""Builders and readers for the ROS 2 messages zenav sends. Stamps are integer nanoseconds of sim time."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from common.clock import ns_to_stamp, stamp_to_ns
+from common.codec import TYPES
+from common.errors import MessageRejected
+from common.geometry import quat_from_yaw, yaw_from_quat
+
+Time = TYPES["builtin_interfaces/msg/Time"]
+Header = TYPES["std_msgs/msg/Header"]
+Point = TYPES["geometry_msgs/msg/Point"]
+Quaternion = TYPES["geometry_msgs/msg/Quaternion"]
+Pose = TYPES["geometry_msgs/msg/Pose"]
+Vector3 = TYPES["geometry_msgs/msg/Vector3"]
+Twist = TYPES["geometry_msgs/msg/Twist"]
+
+WORLD_FRAME = "map"
+BASE_FRAME = "base_link"
+
+
+def time_msg(ns: int):
+    sec, nanosec = ns_to_stamp(ns)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def header(ns: int, frame_id: str = WORLD_FRAME):
+    return Header(stamp=time_msg(ns), frame_id=frame_id)
+
+
+def stamp_ns(msg) -> int:
+    """Sim-time stamp of any message zenav schedules (Clock carries it in `clock`)."""
+    t = msg.clock if hasattr(msg, "clock") else msg.header.stamp
+    return stamp_to_ns(t.sec, t.nanosec)
+
+
+def pose(x: float, y: float, yaw: float, z: float = 0.0):
+    qx, qy, qz, qw = quat_from_yaw(yaw)
+    return Pose(position=Point(x=float(x), y=float(y), z=float(z)),
+                orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))
+
+
+def clock(ns: int):
+    return TYPES["rosgraph_msgs/msg/Clock"](clock=time_msg(ns))
+
+
+def _cov6(diag_or_matrix) -> np.ndarray:
+    a = np.zeros(36) if diag_or_matrix is None else np.asarray(diag_or_matrix, dtype=np.float64)
+    if a.shape == (6,):
+        a = np.diag(a).ravel()
+    return np.ascontiguousarray(a.reshape(36), dtype=np.float64)
+
+
+def odometry(ns: int, x: float, y: float, yaw: float, v: float, w: float,
+             pose_cov=None, twist_cov=None, child_frame: str = BASE_FRAME):
+    """nav_msgs/Odometry of a planar pose (x, y [m], yaw [rad]) and body twist (v [m/s], w [rad/s]).
+
+    Covariances are 6x6 over (x, y, z, roll, pitch, yaw) / (vx, vy, vz, wx, wy, wz), row-major.
+    """
+    Odometry = TYPES["nav_msgs/msg/Odometry"]
+    PoseWC = TYPES["geometry_msgs/msg/PoseWithCovariance"]
+    TwistWC = TYPES["geometry_msgs/msg/TwistWithCovariance"]
+    twist = Twist(linear=Vector3(x=float(v), y=0.0, z=0.0), angular=Vector3(x=0.0, y=0.0, z=float(w)))
+    return Odometry(header=header(ns), child_frame_id=child_frame,
+                    pose=PoseWC(pose=pose(x, y, yaw), covariance=_cov6(pose_cov)),
+                    twist=TwistWC(twist=twist, covariance=_cov6(twist_cov)))
+
+
+def odometry_state(msg) -> np.ndarray:
+    """(x, y, yaw, v, w) of an Odometry message; MessageRejected if any is not finite."""
+    p, q, tw = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
+    s = np.array([p.x, p.y, yaw_from_quat(q.x, q.y, q.z, q.w), tw.linear.x, tw.angular.z])
+    return require_finite(s, "odometry")
+
+
+def imu(ns: int, gyro, accel, gyro_var: float, accel_var: float):
+    Imu = TYPES["sensor_msgs/msg/Imu"]
+    orient_cov = np.zeros(9)
+    orient_cov[0] = -1.0  # REP 145: no orientation estimate in this message
+    return Imu(header=header(ns, BASE_FRAME), orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+               orientation_covariance=orient_cov,
+               angular_velocity=Vector3(x=float(gyro[0]), y=float(gyro[1]), z=float(gyro[2])),
+               angular_velocity_covariance=np.diag([gyro_var] * 3).ravel(),
+               linear_acceleration=Vector3(x=float(accel[0]), y=float(accel[1]), z=float(accel[2])),
+               linear_acceleration_covariance=np.diag([accel_var] * 3).ravel())
+
+
+def imu_gyro_z(msg) -> float:
+    return float(require_finite(np.array([msg.angular_velocity.z]), "imu")[0])
+
+
+def laser_scan(ns: int, angle_min: float, angle_increment: float, range_min: float,
+               range_max: float, ranges: np.ndarray, frame_id: str = "lidar", scan_time: float = 0.1):
+    n = len(ranges)
+    return TYPES["sensor_msgs/msg/LaserScan"](
+        header=header(ns, frame_id), angle_min=float(angle_min),
+        angle_max=float(angle_min + angle_increment * (n - 1)), angle_increment=float(angle_increment),
+        time_increment=0.0, scan_time=float(scan_time), range_min=float(range_min),
+        range_max=float(range_max), ranges=np.ascontiguousarray(ranges, dtype=np.float32),
+        intensities=np.zeros(0, dtype=np.float32))
+
+
+def twist_stamped(ns: int, v: float, w: float):
+    twist = Twist(linear=Vector3(x=float(v), y=0.0, z=0.0), angular=Vector3(x=0.0, y=0.0, z=float(w)))
+    return TYPES["geometry_msgs/msg/TwistStamped"](header=header(ns, BASE_FRAME), twist=twist)
+
+
+def twist_vw(msg) -> tuple[float, float]:
+    v, w = require_finite(np.array([msg.twist.linear.x, msg.twist.angular.z]), "cmd_vel")
+    return float(v), float(w)
+
+
+def pose_stamped(ns: int, x: float, y: float, yaw: float):
+    return TYPES["geometry_msgs/msg/PoseStamped"](header=header(ns), pose=pose(x, y, yaw))
+
+
+def pose_xyyaw(p) -> np.ndarray:
+    q = p.orientation
+    return require_finite(np.array([p.position.x, p.position.y, yaw_from_quat(q.x, q.y, q.z, q.w)]),
+                          "pose")
+
+
+def path(ns: int, poses_xyyaw: np.ndarray):
+    """nav_msgs/Path through the (N, 3) array of (x [m], y [m], yaw [rad])."""
+    PoseStamped = TYPES["geometry_msgs/msg/PoseStamped"]
+    h = header(ns)
+    return TYPES["nav_msgs/msg/Path"](
+        header=h, poses=[PoseStamped(header=h, pose=pose(x, y, yaw)) for x, y, yaw in poses_xyyaw])
+
+
+def path_xyyaw(msg) -> np.ndarray:
+    if not msg.poses:
+        return np.zeros((0, 3))
+    return np.array([pose_xyyaw(ps.pose) for ps in msg.poses])
+
+
+def occupancy_grid(ns: int, resolution_m: float, origin_xy, data: np.ndarray):
+    """nav_msgs/OccupancyGrid of an int8 (H, W) array, row 0 at origin_y (ROS convention)."""
+    height, width = data.shape
+    info = TYPES["nav_msgs/msg/MapMetaData"](
+        map_load_time=time_msg(ns), resolution=float(resolution_m), width=int(width),
+        height=int(height), origin=pose(origin_xy[0], origin_xy[1], 0.0))
+    return TYPES["nav_msgs/msg/OccupancyGrid"](
+        header=header(ns), info=info, data=np.ascontiguousarray(data, dtype=np.int8).ravel())
+
+
+def grid_array(msg) -> np.ndarray:
+    """(H, W) int8 view of an OccupancyGrid; MessageRejected when the sizes disagree."""
+    w, h = int(msg.info.width), int(msg.info.height)
+    if w * h != len(msg.data) or w == 0 or h == 0:
+        raise MessageRejected(f"occupancy grid {w}x{h} carries {len(msg.data)} cells")
+    return np.asarray(msg.data, dtype=np.int8).reshape(h, w)
+
+
+def event(kind: str, ns: int, source: str, **fields):
+    """An event as JSON in std_msgs/String: {"kind", "t_ns", "source", ...}."""
+    body = {"kind": kind, "t_ns": int(ns), "source": source, **fields}
+    return TYPES["std_msgs/msg/String"](data=json.dumps(body, sort_keys=True))
+
+
+def event_fields(msg) -> dict:
+    try:
+        body = json.loads(msg.data)
+    except json.JSONDecodeError as exc:
+        raise MessageRejected(f"event is not JSON: {exc}") from exc
+    if not isinstance(body, dict) or "kind" not in body:
+        raise MessageRejected("event has no 'kind'")
+    return body
+
+
+def require_finite(a: np.ndarray, what: str) -> np.ndarray:
+    if not np.all(np.isfinite(a)):
+        raise MessageRejected(f"{what} has non-finite values")
+    return a
+
+
+def finite(value: float) -> bool:
+    return math.isfinite(value)

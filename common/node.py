@@ -1,0 +1,350 @@
+"""The thin shell every process shares: flags, the bus, the tick inbox, the recording outbox, signals.
+
+A process supplies a `Shell` (build it from the context, `on_tick(tick, inputs)` returns the
+messages to publish); `run_process` does the rest:
+- callbacks decode and enqueue only; garbage is counted, logged (rate-limited) and dropped;
+- the main thread handles ticks in order, each once it holds every input the schedule says is due
+  (lockstep), or on each clock with the newest inputs (realtime);
+- every published payload goes byte for byte into the process's MCAP; the shell logs to Rerun;
+- a duplicate clock for the tick just handled means someone is still waiting: the outputs of that
+  tick are re-sent (not re-recorded), so one lost message never hangs the run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from common import messages
+from common.bus import HEALTH_PREFIX, Bus
+from common.clock import ns_to_tick, tick_to_ns
+from common.codec import decode, encode
+from common.errors import CodecError, MessageRejected, ZenavError
+from common.scenario import Scenario, load
+from common.sinks import McapSink, NullMcap, NullRerun, RerunSink
+from common.topics import (DEFAULT_NAMESPACE, ESTIMATE_MODES, PROCESSES, SUPERVISOR, TOPICS, Input,
+                           due_inputs, inputs_of, runs_at)
+
+READY_PREFIX = "ready"
+FUTURE_WINDOW_TICKS = 600  # a stamp this far ahead of the tick being handled is bogus
+
+
+def parse_set(items: list[str]) -> dict[str, object]:
+    """--set a.b=VALUE: VALUE parsed as TOML (1.5, true, "x", [1, 2]) else kept as a string."""
+    import tomllib
+
+    out: dict[str, object] = {}
+    for item in items or []:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise ZenavError(f"--set {item!r}: expected KEY=VALUE, e.g. ekf.q_xy_m2ps=1e-3")
+        try:
+            out[key] = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key] = raw
+    return out
+
+
+def add_common_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="default", help="built-in name or path to a .toml")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario parameter, e.g. --set controller.cruise_speed_mps=0.5")
+    p.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
+    p.add_argument("--drive-with", choices=ESTIMATE_MODES, default="ekf",
+                   help="which estimate feeds the mapper, planner and controller")
+    p.add_argument("--realtime", action="store_true", help="pace to the wall clock, nobody waits")
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="zenoh endpoint to listen on (default: an ephemeral loopback port)")
+    p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="robot namespace, the key prefix")
+
+
+def process_parser(name: str, doc: str) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=f"zenav process {name}", description=doc.split("\n")[0])
+    add_common_flags(p)
+    p.add_argument("--out", type=Path, default=None, help="run folder for this process's recording")
+    p.add_argument("--recording-id", default="zenav", help="the run's shared Rerun recording id")
+    p.add_argument("--no-record", action="store_true", help="write no MCAP/Rerun output")
+    return p
+
+
+class RateLimitedLog:
+    """Per-message problems: count every one, print at most one line per key per `every_s`."""
+
+    def __init__(self, log: logging.Logger, every_s: float = 2.0):
+        self.log, self.every_s = log, every_s
+        self.counts: dict[str, int] = {}
+        self._last: dict[str, float] = {}
+
+    def drop(self, key: str, reason: str) -> None:
+        self.counts[key] = self.counts.get(key, 0) + 1
+        now = time.monotonic()
+        if now - self._last.get(key, -1e9) >= self.every_s:
+            self._last[key] = now
+            self.log.warning("dropped %s (%d so far): %s", key, self.counts[key], reason)
+
+
+def setup_logging(name: str) -> logging.Logger:
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr,
+                        format=f"%(asctime)s {name:>10} %(levelname)s %(message)s", datefmt="%H:%M:%S")
+    return logging.getLogger(name)
+
+
+def stop_on_signals() -> threading.Event:
+    stop = threading.Event()
+
+    def handler(signum, frame):
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    return stop
+
+
+class Inbox:
+    """Holds decoded inputs by the tick that consumes them; thread-safe, fed by zenoh callbacks."""
+
+    def __init__(self, process: str, inputs: list[Input], realtime: bool, drops: RateLimitedLog):
+        self.process, self.inputs, self.realtime, self.drops = process, inputs, realtime, drops
+        self._by_topic: dict[str, list[Input]] = {}
+        for i in inputs:
+            self._by_topic.setdefault(i.topic, []).append(i)
+        self._cv = threading.Condition()
+        self._held: dict[tuple[str, int], object] = {}
+        self._latched: dict[str, object] = {}
+        self._latest: dict[str, tuple[int, object]] = {}
+        self.next_tick = 0  # every tick below this one is handled
+        self.last_handled = -1
+        self._resend = False
+
+    def callback(self, topic_name: str):
+        msgtype = TOPICS[topic_name].msgtype
+        specs = self._by_topic[topic_name]
+
+        def on_payload(raw: bytes) -> None:
+            try:
+                msg = decode(raw, msgtype)
+                tick = ns_to_tick(messages.stamp_ns(msg))
+            except (CodecError, MessageRejected, AttributeError) as exc:
+                self.drops.drop(topic_name, str(exc))
+                return
+            self._store(topic_name, specs, tick, msg)
+
+        return on_payload
+
+    def _store(self, topic_name: str, specs: list[Input], tick: int, msg) -> None:
+        with self._cv:
+            if specs[0].latched:
+                self._latched[topic_name] = msg
+                self._cv.notify_all()
+                return
+            if self.realtime:
+                self._latest[topic_name] = (tick, msg)
+                self._cv.notify_all()
+                return
+            if not TOPICS[topic_name].due(tick):
+                self.drops.drop(topic_name, f"stamp of tick {tick} is off its schedule")
+                return
+            if tick > self.next_tick + FUTURE_WINDOW_TICKS:
+                self.drops.drop(topic_name, f"stamp of tick {tick} is from the future "
+                                            f"(handling {self.next_tick})")
+                return
+            for spec in specs:
+                k = tick + spec.lag
+                if k >= self.next_tick and runs_at(self.process, k):
+                    self._held[(topic_name, k)] = msg
+                elif topic_name == "clock" and tick == self.last_handled:
+                    self._resend = True  # the sim re-sent a tick we handled: our output got lost
+            self._cv.notify_all()
+
+    def take(self, tick: int, timeout_s: float) -> dict | None:
+        """The inputs of `tick` once all are held (lockstep), else None after `timeout_s`."""
+        needed = due_inputs(self.inputs, tick)
+        latched = [i.topic for i in self.inputs if i.latched]
+        with self._cv:
+            ready = self._cv.wait_for(
+                lambda: all((n, tick) in self._held for n in needed)
+                and all(n in self._latched for n in latched), timeout_s)
+            if not ready:
+                return None
+            out = {n: self._held.pop((n, tick)) for n in needed}
+            out.update({n: self._latched[n] for n in latched})
+            for key in [k for k in self._held if k[1] <= tick]:
+                del self._held[key]
+            self.last_handled = tick
+            self.next_tick = tick + 1
+            return out
+
+    def take_latest(self, timeout_s: float) -> tuple[int, dict] | None:
+        """Realtime: on a clock newer than the last handled, the newest of every input held."""
+        with self._cv:
+            if not self._cv.wait_for(lambda: self._latest.get("clock", (-1,))[0] > self.last_handled,
+                                     timeout_s):
+                return None
+            tick = self._latest["clock"][0]
+            out = {n: m for n, (_, m) in self._latest.items()}
+            out.update(self._latched)
+            self.last_handled = tick
+            return tick, out
+
+    def take_resend_request(self) -> bool:
+        with self._cv:
+            resend, self._resend = self._resend, False
+            return resend
+
+
+class Outbox:
+    """Publishes encoded messages and records the very same bytes into the process's MCAP."""
+
+    def __init__(self, bus: Bus, topic_names: list[str], mcap):
+        self.bus, self.mcap = bus, mcap
+        self._pubs = {n: bus.publisher(n) for n in topic_names}
+        self._last: list[tuple[object, bytes]] = []
+        self.published = 0
+
+    def publish(self, topic_name: str, msg, ns: int) -> bytes:
+        msgtype = TOPICS[topic_name].msgtype
+        raw = encode(msg, msgtype)
+        pub = self._pubs[topic_name]
+        pub.put(raw)
+        self._last.append((pub, raw))
+        self.mcap.write("/" + self.bus.key(topic_name), msgtype, raw, ns)
+        self.published += 1
+        return raw
+
+    def new_tick(self) -> None:
+        self._last = []
+
+    def resend(self) -> int:
+        for pub, raw in self._last:
+            pub.put(raw)
+        return len(self._last)
+
+
+def mesh_barrier(bus: Bus, name: str, stop: threading.Event, timeout_s: float, log) -> bool:
+    """Declare health/<name>, wait until this process sees every process's health token (so a direct
+    link to each exists and their subscribers are known), then declare ready/<name>."""
+    expected = set(PROCESSES) | {SUPERVISOR}
+    seen: set[str] = set()
+    cv = threading.Condition()
+
+    def on_alive(process: str, alive: bool) -> None:
+        with cv:
+            (seen.add if alive else seen.discard)(process)
+            cv.notify_all()
+
+    bus.watch_alive(on_alive)
+    bus.declare_alive(name)
+    deadline = time.monotonic() + timeout_s
+    with cv:
+        while not expected <= seen:
+            if stop.is_set() or time.monotonic() > deadline:
+                log.error("peers missing after %.0f s: %s", timeout_s, ", ".join(sorted(expected - seen)))
+                return False
+            cv.wait(0.05)
+    bus.declare_alive(name, READY_PREFIX)
+    return True
+
+
+@dataclass
+class Context:
+    """What a shell is built from."""
+
+    name: str
+    args: argparse.Namespace
+    scenario: Scenario
+    bus: Bus
+    rerun: object
+    log: logging.Logger
+    drops: RateLimitedLog
+    stats: dict = field(default_factory=dict)
+
+
+def open_context(name: str, doc: str, argv) -> tuple[Context, object, threading.Event]:
+    """Parse flags, load the scenario, open the bus and sinks. Exits 2 with one line on bad input."""
+    args = process_parser(name, doc).parse_args(argv)
+    log = setup_logging(name)
+    try:
+        overrides = parse_set(args.set)
+        if args.seed is not None:
+            overrides["seed"] = args.seed
+        scenario = load(args.scenario, overrides)
+        if args.out is not None and not args.no_record:
+            args.out.mkdir(parents=True, exist_ok=True)
+        bus = Bus.open(args.connect, args.listen, args.namespace)
+    except (ZenavError, OSError) as exc:
+        print(f"zenav {name}: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    record = args.out is not None and not args.no_record
+    mcap = McapSink(args.out / f"{name}.mcap") if record else NullMcap()
+    rerun = RerunSink(args.out / f"{name}.rrd", args.recording_id) if record else NullRerun()
+    ctx = Context(name, args, scenario, bus, rerun, log, RateLimitedLog(log))
+    return ctx, mcap, stop_on_signals()
+
+
+def run_process(name: str, doc: str, make_shell, argv=None) -> int:
+    """main() of estimator, mapper, planner and controller."""
+    sys.setswitchinterval(5e-4)  # let zenoh callback threads in while the main thread computes
+    ctx, mcap, stop = open_context(name, doc, argv)
+    inputs = inputs_of(name, ctx.args.drive_with)
+    inbox = Inbox(name, inputs, ctx.args.realtime, ctx.drops)
+    try:
+        shell = make_shell(ctx)
+        outbox = Outbox(ctx.bus, [t for t in TOPICS if TOPICS[t].publisher == name] + ["events"], mcap)
+        for topic_name in {i.topic for i in inputs}:
+            ctx.bus.subscribe(topic_name, inbox.callback(topic_name))
+        if not mesh_barrier(ctx.bus, name, stop, 30.0, ctx.log):
+            return 1
+        _loop(name, ctx, shell, inbox, outbox, stop)
+        return 0
+    finally:
+        _write_stats(ctx, outbox.published if "outbox" in locals() else 0)
+        mcap.close()
+        ctx.rerun.close()
+        ctx.bus.close()
+
+
+def _loop(name, ctx, shell, inbox, outbox, stop) -> None:
+    tick = 0
+    resent = 0
+    while not stop.is_set():
+        if ctx.args.realtime:
+            got = inbox.take_latest(0.1)
+            if got is None:
+                continue
+            tick, inputs = got
+        else:
+            while not runs_at(name, tick):
+                tick += 1
+            inputs = inbox.take(tick, 0.1)
+            if inputs is None:
+                if inbox.take_resend_request():
+                    resent += outbox.resend()
+                continue
+        ns = tick_to_ns(tick)
+        ctx.rerun.set_tick(tick)
+        outbox.new_tick()
+        for topic_name, msg in shell.on_tick(tick, inputs):
+            outbox.publish(topic_name, msg, ns)
+        tick += 1
+    ctx.stats["resent"] = resent
+
+
+def _write_stats(ctx: Context, published: int) -> None:
+    ctx.stats.update(published=published, dropped=ctx.drops.counts)
+    if ctx.drops.counts:
+        ctx.log.warning("dropped inputs: %s", ctx.drops.counts)
+    out = ctx.args.out
+    if out is not None and not ctx.args.no_record:
+        (out / f"{ctx.name}.stats.json").write_text(json.dumps(ctx.stats, indent=2, sort_keys=True))
+
+
+__all__ = ["Context", "Inbox", "Outbox", "run_process", "open_context", "mesh_barrier", "HEALTH_PREFIX"]

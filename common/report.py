@@ -1,0 +1,105 @@
+"""A run's summary: read its MCAP files back, compute the figures, write summary.json and TUM files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from common import messages
+from common.clock import CLOCK_HZ, ns_to_tick
+from common.codec import decode
+from common.metrics import estimation_errors, path_metrics, write_tum
+from common.sinks import log_series, read_mcap
+from common.topics import ESTIMATE_MODES, TOPICS
+
+
+def read_states(mcap: Path, topic_name: str, namespace: str) -> tuple[np.ndarray, np.ndarray]:
+    """(ticks, (N, 5) states) of an Odometry topic in one process's MCAP."""
+    ticks, states = [], []
+    if mcap.exists():
+        for _, msgtype, log_ns, raw in read_mcap(mcap, [f"/{namespace}/{topic_name}"]):
+            ticks.append(ns_to_tick(log_ns))
+            states.append(messages.odometry_state(decode(raw, msgtype)))
+    return np.array(ticks, dtype=np.int64), np.array(states).reshape(-1, 5)
+
+
+def read_plans(mcap: Path, namespace: str) -> list[tuple[int, np.ndarray]]:
+    """(first tick, path) for each distinct non-empty plan, in order."""
+    plans: list[tuple[int, np.ndarray]] = []
+    last = None
+    if mcap.exists():
+        for _, msgtype, log_ns, raw in read_mcap(mcap, [f"/{namespace}/plan"]):
+            path = messages.path_xyyaw(decode(raw, msgtype))
+            if len(path) and (last is None or path.shape != last.shape or not np.array_equal(path, last)):
+                plans.append((ns_to_tick(log_ns), path))
+                last = path
+    return plans
+
+
+def read_events(out: Path, namespace: str) -> list[dict]:
+    events = []
+    for mcap in sorted(out.glob("*.mcap")):
+        for _, msgtype, _, raw in read_mcap(mcap, [f"/{namespace}/events"]):
+            events.append(messages.event_fields(decode(raw, msgtype)))
+    return sorted(events, key=lambda e: e["t_ns"])
+
+
+def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: float, rerun,
+              namespace: str = "carter") -> dict:
+    gt_ticks, gt = read_states(out / "sim.mcap", "ground_truth/odom", namespace)
+    events = read_events(out, namespace)
+    collisions = [e for e in events if e["kind"] == "collision"]
+    arrived = next((e for e in events if e["kind"] == "arrived"), None)
+    goal = scenario.goal_poses[0]
+    sim_time = float(gt_ticks[-1] / CLOCK_HZ) if len(gt_ticks) else 0.0
+    end_tick = ns_to_tick(arrived["t_ns"]) if arrived else (int(gt_ticks[-1]) if len(gt_ticks) else 0)
+    reached = False
+    if arrived is not None and len(gt_ticks):
+        i = int(np.searchsorted(gt_ticks, end_tick))
+        i = min(i, len(gt) - 1)
+        reached = bool(np.hypot(gt[i, 0] - goal[0], gt[i, 1] - goal[1]) <= scenario.goal_reached_m)
+    if len(gt_ticks):
+        write_tum(out / "trajectories" / "ground_truth.tum", gt_ticks / CLOCK_HZ, gt[:, :3])
+    estimation = {}
+    by_tick = {int(k): i for i, k in enumerate(gt_ticks)}
+    for mode in ESTIMATE_MODES:
+        ticks, est = read_states(out / "estimator.mcap", f"estimate/{mode}", namespace)
+        if not len(ticks):
+            continue
+        write_tum(out / "trajectories" / f"{mode}.tum", ticks / CLOCK_HZ, est[:, :3])
+        keep = np.array([int(k) in by_tick for k in ticks])
+        ticks, est = ticks[keep], est[keep]
+        ref = gt[[by_tick[int(k)] for k in ticks]]
+        if len(ticks):
+            estimation[mode] = estimation_errors(ref[:, :3], est[:, :3])
+            err = np.linalg.norm(est[:, :2] - ref[:, :2], axis=1)
+            log_series(rerun, f"metrics/position_error/{mode}", ticks, err)
+    plans = read_plans(out / "planner.mcap", namespace)
+    drive = gt_ticks <= end_tick
+    completion = end_tick / CLOCK_HZ if arrived else None
+    path = path_metrics(gt[drive, :3], gt_ticks[drive], plans, completion)
+    summary = {
+        "outcome": outcome,
+        "interrupted": outcome in ("interrupted", "error") or outcome.endswith("crashed"),
+        "scenario": scenario.name,
+        "seed": scenario.seed,
+        "drive_with": drive_with,
+        "reached_goal": reached,
+        "collisions": len(collisions),
+        "collided_with": sorted({e.get("body", "?") for e in collisions}),
+        "sim_time_s": sim_time,
+        "wall_time_s": wall_time_s,
+        "realtime_factor": sim_time / wall_time_s if wall_time_s > 0 else 0.0,
+        "replans": max(0, len(plans) - 1),
+        "estimation": estimation,
+        "path": path,
+        "events": events,
+    }
+    stats = {}
+    for f in sorted(out.glob("*.stats.json")):
+        stats[f.name.removesuffix(".stats.json")] = json.loads(f.read_text())
+    summary["process_stats"] = stats
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary

@@ -1,0 +1,240 @@
+"""Scenarios as data: a TOML file (built-in name or path) -> a validated, frozen Scenario.
+
+Everything a run depends on lives here: the warehouse layout, the robot's start and goals, the
+sensors, the noise, and each process's parameters with their defaults. The MJCF world is generated
+from it (common/world.py); nobody hand-edits XML to make a new layout.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from common.config import from_dict, with_overrides
+from common.errors import ConfigError
+from models import SCENARIOS_DIR
+
+
+# ---- robot (DESIGN.md, from the study's parameters) -------------------------------------------
+@dataclass(frozen=True)
+class RobotParams:
+    wheel_separation_m: float = 0.413
+    wheel_radius_m: float = 0.14
+    max_linear_speed_mps: float = 2.0
+    max_angular_speed_radps: float = 3.0
+    max_linear_accel_mps2: float = 2.0
+    max_linear_decel_mps2: float = 2.0
+    max_angular_accel_radps2: float = 2.68
+    length_m: float = 0.730
+    width_m: float = 0.499
+    height_m: float = 0.280
+    mass_kg: float = 53.0
+    cmd_timeout_s: float = 0.5  # [s] sim time without a fresh cmd_vel before the watchdog brakes
+
+    @property
+    def inscribed_radius_m(self) -> float:
+        return self.width_m / 2.0
+
+    @property
+    def circumscribed_radius_m(self) -> float:
+        return math.hypot(self.length_m / 2.0, self.width_m / 2.0)
+
+
+# ---- world --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Box:
+    """A static box obstacle standing on the floor: shelving row, pallet stack, wall piece."""
+
+    center: tuple[float, float]
+    size: tuple[float, float]  # [m] along x, y before yaw
+    height_m: float = 2.0
+    yaw_deg: float = 0.0
+
+
+@dataclass(frozen=True)
+class Forklift:
+    pose: tuple[float, float, float]  # x [m], y [m], yaw [deg]; forks point along +x of the pose
+    fork_height_m: float = 0.17  # [m] underside of the forks above the floor
+
+
+@dataclass(frozen=True)
+class World:
+    size_m: tuple[float, float]  # [m] the floor spans [0, x] x [0, y], walled around
+    wall_height_m: float = 2.5
+    shelves: tuple[Box, ...] = ()
+    pallets: tuple[Box, ...] = ()
+    boxes: tuple[Box, ...] = ()
+    forklifts: tuple[Forklift, ...] = ()
+
+
+# ---- sensors and noise --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Lidar2D:
+    beams: int = 271
+    fov_deg: float = 270.0
+    range_min_m: float = 0.1
+    range_max_m: float = 20.0
+    mount_xyz_m: tuple[float, float, float] = (0.30, 0.0, 0.20)  # base_from_lidar
+
+
+@dataclass(frozen=True)
+class Sensors:
+    lidar2d: Lidar2D = field(default_factory=Lidar2D)
+
+
+@dataclass(frozen=True)
+class Noise:
+    """White noise on the sensors (1 sigma). Encoder noise is on each wheel's angle increment."""
+
+    encoder_sigma_rad: float = 0.0005  # [rad] per tick per wheel (~ a 4096-count encoder's quantisation)
+    gyro_sigma_radps: float = 0.01
+    accel_sigma_mps2: float = 0.05
+    lidar_range_sigma_m: float = 0.01
+
+
+# ---- process parameters -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class EkfParams:
+    """Process noise (per second, continuous white-noise densities) and measurement noise (1 sigma)."""
+
+    odom_mode: str = "velocity"  # velocity: fuse odometry's (v, w); pose: the study's H = I on (x, y, yaw, v, w)
+    q_xy_m2ps: float = 1e-4
+    q_yaw_rad2ps: float = 1e-4
+    q_v_m2ps3: float = 1.0
+    q_w_rad2ps3: float = 1.0
+    odom_xy_sigma_m: float = 0.05
+    odom_yaw_sigma_rad: float = 0.05
+    odom_v_sigma_mps: float = 0.05
+    odom_w_sigma_radps: float = 0.05
+    gyro_sigma_radps: float = 0.01
+    init_sigma: float = 0.01  # initial state sigma in every component (the start pose is known)
+
+
+@dataclass(frozen=True)
+class MapperParams:
+    resolution_m: float = 0.05
+    l_hit: float = 0.85  # log-odds added at a beam end
+    l_miss: float = -0.4  # log-odds added along a beam
+    l_min: float = -2.0
+    l_max: float = 3.5
+    occupied_threshold: float = 0.65  # probability above which a cell is lethal
+    inflation_radius_m: float = 0.9
+    cost_scaling: float = 5.0  # [1/m] exp decay of cost beyond the inscribed radius
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    planner: str = "rrtconnect"  # rrtconnect | rrtstar | bitstar
+    solve_time_s: float = 0.5
+    clearance_m: float = 0.05  # [m] kept free beyond the robot's circumscribed radius
+    simplify: bool = True
+    waypoint_spacing_m: float = 0.2
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    cruise_speed_mps: float = 0.8
+    lookahead_m: float = 0.6
+    lookahead_time_s: float = 0.5  # lookahead grows with speed: lookahead_m + v * lookahead_time_s
+    rotate_in_place_rad: float = 0.6  # heading error above which the robot turns on the spot
+    goal_tolerance_m: float = 0.05
+    goal_yaw_tolerance_rad: float = 0.05
+    heading_gain: float = 2.5
+
+
+@dataclass(frozen=True)
+class Goal:
+    pose: tuple[float, float, float]  # x [m], y [m], yaw [deg]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    world: World
+    start: tuple[float, float, float]  # x [m], y [m], yaw [deg]
+    goals: tuple[Goal, ...]
+    description: str = ""
+    seed: int = 0
+    time_limit_s: float = 120.0
+    goal_reached_m: float = 0.25  # [m] ground truth within this of the goal counts as reached
+    robot: RobotParams = field(default_factory=RobotParams)
+    sensors: Sensors = field(default_factory=Sensors)
+    noise: Noise = field(default_factory=Noise)
+    ekf: EkfParams = field(default_factory=EkfParams)
+    mapper: MapperParams = field(default_factory=MapperParams)
+    planner: PlannerParams = field(default_factory=PlannerParams)
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    source: str = ""  # the file it came from (filled by load)
+
+    @property
+    def start_pose(self) -> tuple[float, float, float]:
+        return self.start[0], self.start[1], math.radians(self.start[2])
+
+    @property
+    def goal_poses(self) -> list[tuple[float, float, float]]:
+        return [(g.pose[0], g.pose[1], math.radians(g.pose[2])) for g in self.goals]
+
+
+def builtin_names() -> list[str]:
+    return sorted(p.stem for p in SCENARIOS_DIR.glob("*.toml"))
+
+
+def resolve_path(name_or_path: str) -> Path:
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise ConfigError(f"scenario file {p} does not exist")
+        return p
+    builtin = SCENARIOS_DIR / f"{name_or_path}.toml"
+    if not builtin.is_file():
+        raise ConfigError(f"unknown scenario {name_or_path!r}; built-ins: {', '.join(builtin_names())} "
+                          "(or give a path to a .toml file)")
+    return builtin
+
+
+def load(name_or_path: str, overrides: dict[str, object] | None = None) -> Scenario:
+    """Load and validate a scenario; ConfigError (one line, naming file and key) when it is wrong."""
+    path = resolve_path(name_or_path)
+    where = path.name
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{where}: not valid TOML: {exc}") from None
+    data.pop("source", None)
+    scenario = from_dict(Scenario, data, where)
+    if overrides:
+        scenario = with_overrides(scenario, overrides, "--set")
+    scenario = with_overrides(scenario, {"source": str(path.resolve())}, where)
+    validate(scenario, where)
+    return scenario
+
+
+def validate(s: Scenario, where: str) -> None:
+    """Checks beyond types: sizes positive, start and goals on the floor and not inside obstacles."""
+    from common.world import obstacle_footprints, point_in_obstacles  # world imports this module
+
+    sx, sy = s.world.size_m
+    if sx <= 0 or sy <= 0:
+        raise ConfigError(f"{where}: world.size_m: expected two positive numbers, got {s.world.size_m}")
+    if not s.goals:
+        raise ConfigError(f"{where}: goals: expected at least one [[goals]] entry")
+    if s.time_limit_s <= 0:
+        raise ConfigError(f"{where}: time_limit_s: expected a positive number, got {s.time_limit_s}")
+    if s.ekf.odom_mode not in ("velocity", "pose"):
+        raise ConfigError(f"{where}: ekf.odom_mode: expected velocity or pose, got {s.ekf.odom_mode!r}")
+    if s.planner.planner not in ("rrtconnect", "rrtstar", "bitstar"):
+        raise ConfigError(f"{where}: planner.planner: expected rrtconnect, rrtstar or bitstar, "
+                          f"got {s.planner.planner!r}")
+    footprints = obstacle_footprints(s)
+    margin = s.robot.inscribed_radius_m
+    named = [("start", s.start)] + [(f"goals[{i}].pose", g.pose) for i, g in enumerate(s.goals)]
+    for key, (x, y, _) in named:
+        if not (margin <= x <= sx - margin and margin <= y <= sy - margin):
+            raise ConfigError(f"{where}: {key}: ({x}, {y}) is off the map; expected within "
+                              f"[{margin:.2f}, {sx - margin:.2f}] x [{margin:.2f}, {sy - margin:.2f}]")
+        hit = point_in_obstacles(footprints, x, y, margin)
+        if hit:
+            raise ConfigError(f"{where}: {key}: ({x}, {y}) is inside or within {margin:.2f} m of {hit}; "
+                              "expected a pose in free space")

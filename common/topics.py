@@ -1,0 +1,116 @@
+"""The one topic registry: key, ROS 2 type, publisher, rate, and the tick schedule built on it.
+
+Rates are expressed in ticks of the 60 Hz clock (`period_ticks`), so what is due at tick k is a
+function of k alone. A topic with `period_ticks=None` is published on change (events, goals) and is
+never waited for tick by tick.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from common.errors import ConfigError
+
+CLOCK_HZ = 60
+DEFAULT_NAMESPACE = "carter"
+ESTIMATE_MODES = ("ekf", "odom_only", "dead_reckoning")
+PROCESSES = ("sim", "estimator", "mapper", "planner", "controller")
+SUPERVISOR = "supervisor"
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str  # key relative to the robot namespace
+    msgtype: str  # ROS 2 Jazzy type name
+    publisher: str  # the process that publishes it
+    period_ticks: int | None  # None: on change
+    phase: int = 0
+
+    @property
+    def rate_hz(self) -> float | None:
+        return None if self.period_ticks is None else CLOCK_HZ / self.period_ticks
+
+    def due(self, tick: int) -> bool:
+        """True when this topic is published at `tick` (never for on-change topics)."""
+        if self.period_ticks is None or tick < 0:
+            return False
+        return (tick - self.phase) % self.period_ticks == 0
+
+    def key(self, namespace: str = DEFAULT_NAMESPACE) -> str:
+        return f"{namespace}/{self.name}"
+
+
+SCAN_PERIOD = 6  # 10 Hz
+_TOPICS = [
+    Topic("clock", "rosgraph_msgs/msg/Clock", "sim", 1),
+    Topic("ground_truth/odom", "nav_msgs/msg/Odometry", "sim", 1),
+    Topic("odom", "nav_msgs/msg/Odometry", "sim", 1),
+    Topic("imu", "sensor_msgs/msg/Imu", "sim", 1),
+    Topic("scan", "sensor_msgs/msg/LaserScan", "sim", SCAN_PERIOD),
+    Topic("points", "sensor_msgs/msg/PointCloud2", "sim", SCAN_PERIOD),
+    Topic("camera/image", "sensor_msgs/msg/Image", "sim", SCAN_PERIOD),
+    # JSON in a std_msgs/String: any ROS 2 tool reads it, and new event kinds need no schema change.
+    Topic("events", "std_msgs/msg/String", "sim", None),
+    *(Topic(f"estimate/{m}", "nav_msgs/msg/Odometry", "estimator", 1) for m in ESTIMATE_MODES),
+    Topic("map", "nav_msgs/msg/OccupancyGrid", "mapper", SCAN_PERIOD),
+    Topic("costmap", "nav_msgs/msg/OccupancyGrid", "mapper", SCAN_PERIOD),
+    Topic("goal_pose", "geometry_msgs/msg/PoseStamped", SUPERVISOR, None),
+    # DESIGN.md lists `plan` as on-change; lockstep needs to know when to wait for it, so the planner
+    # publishes its current plan at the map rate (the same path until it replans).
+    Topic("plan", "nav_msgs/msg/Path", "planner", SCAN_PERIOD),
+    Topic("cmd_vel", "geometry_msgs/msg/TwistStamped", "controller", 1),
+]
+TOPICS: dict[str, Topic] = {t.name: t for t in _TOPICS}
+
+
+def topic(name: str) -> Topic:
+    try:
+        return TOPICS[name]
+    except KeyError:
+        raise ConfigError(f"unknown topic {name!r}; known: {', '.join(TOPICS)}") from None
+
+
+def published_by(process: str) -> list[Topic]:
+    return [t for t in _TOPICS if t.publisher == process]
+
+
+@dataclass(frozen=True)
+class Input:
+    """One input of a process: `topic` stamped at tick k - lag is due when the topic is due then."""
+
+    topic: str
+    lag: int = 0
+    latched: bool = False  # on-change input needed once before the first tick, then kept
+
+
+def inputs_of(process: str, drive_with: str = "ekf") -> list[Input]:
+    """The static schedule: what `process` must hold before it handles a tick."""
+    if drive_with not in ESTIMATE_MODES:
+        raise ConfigError(f"--drive-with {drive_with!r}: expected one of {', '.join(ESTIMATE_MODES)}")
+    estimate = f"estimate/{drive_with}"
+    table = {
+        "sim": [Input("cmd_vel")],
+        # cmd_vel of tick k-1 is what the robot executed between k-1 and k (dead reckoning).
+        "estimator": [Input("clock"), Input("odom"), Input("imu"), Input("cmd_vel", lag=1)],
+        "mapper": [Input("clock"), Input("scan"), Input(estimate)],
+        "planner": [Input("clock"), Input("costmap"), Input(estimate), Input("goal_pose", latched=True)],
+        "controller": [
+            Input("clock"),
+            Input(estimate),
+            Input("plan"),
+            Input("goal_pose", latched=True),
+        ],
+    }
+    if process not in table:
+        raise ConfigError(f"unknown process {process!r}; known: {', '.join(table)}")
+    return table[process]
+
+
+def due_inputs(inputs: list[Input], tick: int) -> list[str]:
+    """Names of the scheduled (non-latched) inputs that must be held before handling `tick`."""
+    return [i.topic for i in inputs if not i.latched and TOPICS[i.topic].due(tick - i.lag)]
+
+
+def runs_at(process: str, tick: int) -> bool:
+    """A process handles tick k when one of its scheduled outputs is due at k."""
+    return any(t.due(tick) for t in published_by(process))

@@ -1,0 +1,1 @@
+"""zenav's OS processes: sim, estimator, mapper, planner, controller and the supervisor."""

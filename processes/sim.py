@@ -1,0 +1,353 @@
+"""sim: MuJoCo physics of the robot in its warehouse; owns time.
+
+Subscribes: cmd_vel (TwistStamped, 60 Hz), goal_pose (for display).
+Publishes, at tick k (t_k = k/60 s): ground_truth/odom, odom, imu every tick; scan every 6th tick;
+then clock. events on every new contact of the robot with anything but the floor, and on timeout.
+Lockstep: steps to k+1 only once it holds cmd_vel stamped t_k (re-sending tick k's messages when it
+waits long, so a lost message never hangs the run). Realtime: paces to the wall clock and applies
+the newest cmd_vel; a stale one (> robot.cmd_timeout_s) makes the watchdog brake within the limits.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from common import messages
+from common.clock import DT_S, ns_to_tick, tick_to_ns
+from common.codec import decode
+from common.errors import CodecError, MessageRejected
+from common.node import READY_PREFIX, Context, Outbox, mesh_barrier, open_context
+from common.topics import CLOCK_HZ, PROCESSES, SCAN_PERIOD, SUPERVISOR, TOPICS, published_by
+from common.geometry import wrap_angle, yaw_from_quat
+from common.scenario import Scenario
+from common.world import OBSTACLE_GROUP, build_model
+
+
+# ---- core ---------------------------------------------------------------------------------------
+@dataclass
+class DiffDrive:
+    """The study's differential controller: speed and rate limits, then wheel speeds from (v, w)."""
+
+    robot: object  # RobotParams
+    v: float = 0.0  # [m/s] velocity being applied after limits
+    w: float = 0.0  # [rad/s]
+
+    def limit(self, v_cmd: float, w_cmd: float, dt: float) -> tuple[float, float]:
+        r = self.robot
+        v_cmd = float(np.clip(v_cmd, -r.max_linear_speed_mps, r.max_linear_speed_mps))
+        w_cmd = float(np.clip(w_cmd, -r.max_angular_speed_radps, r.max_angular_speed_radps))
+        speeding_up = abs(v_cmd) > abs(self.v) and v_cmd * self.v >= 0
+        dv_max = (r.max_linear_accel_mps2 if speeding_up else r.max_linear_decel_mps2) * dt
+        self.v += float(np.clip(v_cmd - self.v, -dv_max, dv_max))
+        dw_max = r.max_angular_accel_radps2 * dt
+        self.w += float(np.clip(w_cmd - self.w, -dw_max, dw_max))
+        return self.v, self.w
+
+    def wheel_speeds(self) -> tuple[float, float]:
+        """(left, right) [rad/s]: v_r = (2v + wL)/(2R), v_l = (2v - wL)/(2R)."""
+        L, R = self.robot.wheel_separation_m, self.robot.wheel_radius_m
+        return (2 * self.v - self.w * L) / (2 * R), (2 * self.v + self.w * L) / (2 * R)
+
+
+@dataclass
+class Frame:
+    """What the sensors report at one tick. Poses are (x [m], y [m], yaw [rad]), twists (v, w)."""
+
+    tick: int
+    ground_truth: np.ndarray  # (x, y, yaw, v, w)
+    odom: np.ndarray  # (x, y, yaw, v, w), integrated from noisy encoder increments
+    gyro: np.ndarray  # (3,) [rad/s]
+    accel: np.ndarray  # (3,) [m/s^2]
+    scan: np.ndarray | None = None  # (beams,) [m], inf where nothing is hit
+    new_contacts: list[str] = field(default_factory=list)
+
+
+class SimCore:
+    """Physics, sensors and noise. Pure: MuJoCo and numpy only, randomness from `rng`."""
+
+    def __init__(self, scenario: Scenario, rng: np.random.Generator):
+        self.scenario = scenario
+        self.rng = rng
+        self.model, self.mjcf = build_model(scenario)
+        self.data = mujoco.MjData(self.model)
+        self.substeps = max(1, round(DT_S / self.model.opt.timestep))
+        self.drive = DiffDrive(scenario.robot)
+        m = self.model
+        robot_bodies = [m.body(n).id for n in ("chassis", "wheel_left", "wheel_right")]
+        self._is_robot_geom = np.isin(m.geom_bodyid, robot_bodies)
+        self._floor = m.geom("floor").id
+        self._enc = [m.sensor("encoder_left").adr[0], m.sensor("encoder_right").adr[0]]
+        self._gyro = m.sensor("gyro").adr[0]
+        self._accel = m.sensor("accel").adr[0]
+        self._lidar_site = m.site("lidar").id
+        lidar = scenario.sensors.lidar2d
+        half = math.radians(lidar.fov_deg) / 2
+        self.scan_angles = np.linspace(-half, half, lidar.beams)
+        self._ray_dirs = np.column_stack((np.cos(self.scan_angles), np.sin(self.scan_angles),
+                                          np.zeros(lidar.beams)))
+        self._ray_group = np.zeros(6, np.uint8)
+        self._ray_group[OBSTACLE_GROUP] = 1
+        self._ray_geom = np.zeros(lidar.beams, np.int32)
+        self._ray_dist = np.zeros(lidar.beams, np.float64)
+        mujoco.mj_forward(m, self.data)
+        self._enc_prev = self._encoders()
+        x, y, yaw = scenario.start_pose
+        self.odom = np.array([x, y, yaw, 0.0, 0.0])
+        self._contacts: set[str] = set()
+        self.collisions: list[tuple[int, str]] = []  # (tick, name of what was hit)
+        self.tick = 0
+
+    def _encoders(self) -> np.ndarray:
+        return self.data.sensordata[self._enc].copy()
+
+    def ground_truth(self) -> np.ndarray:
+        d = self.data
+        qw, qx, qy, qz = d.qpos[3:7]  # MuJoCo quaternions are wxyz
+        yaw = yaw_from_quat(qx, qy, qz, qw)
+        v = d.qvel[0] * math.cos(yaw) + d.qvel[1] * math.sin(yaw)  # free joint: linear in world
+        return np.array([d.qpos[0], d.qpos[1], yaw, v, d.qvel[5]])  # angular in body frame
+
+    def sense(self, with_scan: bool) -> Frame:
+        noise = self.scenario.noise
+        gyro = self.data.sensordata[self._gyro:self._gyro + 3] + self.rng.normal(0, noise.gyro_sigma_radps, 3)
+        accel = self.data.sensordata[self._accel:self._accel + 3] + self.rng.normal(0, noise.accel_sigma_mps2, 3)
+        scan = self._scan() if with_scan else None
+        frame = Frame(self.tick, self.ground_truth(), self.odom.copy(), gyro, accel, scan)
+        return frame
+
+    def _scan(self) -> np.ndarray:
+        lidar = self.scenario.sensors.lidar2d
+        d = self.data
+        origin = d.site_xpos[self._lidar_site].copy()
+        dirs = self._ray_dirs @ d.site_xmat[self._lidar_site].reshape(3, 3).T
+        mujoco.mj_multiRay(self.model, d, origin, dirs.ravel(), self._ray_group, 1, -1,
+                           self._ray_geom, self._ray_dist, None, lidar.beams, lidar.range_max_m)
+        ranges = self._ray_dist.copy()
+        hit = (ranges >= 0) & (ranges <= lidar.range_max_m)
+        ranges[hit] += self.rng.normal(0, self.scenario.noise.lidar_range_sigma_m, int(hit.sum()))
+        ranges[~hit] = np.inf  # REP 117: no return
+        return np.maximum(ranges, lidar.range_min_m, where=hit, out=ranges)
+
+    def step(self, v_cmd: float, w_cmd: float) -> list[str]:
+        """Advance one tick under the (limited) command; returns the names of newly hit bodies."""
+        self.drive.limit(v_cmd, w_cmd, DT_S)
+        self.data.ctrl[:] = self.drive.wheel_speeds()
+        new: list[str] = []
+        for _ in range(self.substeps):
+            mujoco.mj_step(self.model, self.data)
+            new.extend(self._new_contacts())
+        self.tick += 1
+        self._integrate_odometry()
+        self.collisions.extend((self.tick, n) for n in new)
+        return new
+
+    def _new_contacts(self) -> list[str]:
+        m, d = self.model, self.data
+        touching: set[str] = set()
+        if d.ncon:
+            geoms = d.contact.geom[:d.ncon]  # (n, 2), vectorised: a Python loop costs ~80 us
+            ours = self._is_robot_geom[geoms]
+            mixed = ours[:, 0] != ours[:, 1]
+            other = np.where(ours[:, 0], geoms[:, 1], geoms[:, 0])[mixed]
+            touching = {m.geom(int(g)).name or f"geom{g}" for g in other if g != self._floor}
+        new = sorted(touching - self._contacts)
+        self._contacts = touching
+        return new
+
+    def _integrate_odometry(self) -> None:
+        """Dead-reckon the wheel encoders (noisy angle increments), midpoint rule."""
+        r = self.scenario.robot
+        enc = self._encoders()
+        dphi = enc - self._enc_prev + self.rng.normal(0, self.scenario.noise.encoder_sigma_rad, 2)
+        self._enc_prev = enc
+        ds = r.wheel_radius_m * (dphi[0] + dphi[1]) / 2
+        dyaw = r.wheel_radius_m * (dphi[1] - dphi[0]) / r.wheel_separation_m
+        x, y, yaw = self.odom[:3]
+        mid = yaw + dyaw / 2
+        self.odom = np.array([x + ds * math.cos(mid), y + ds * math.sin(mid), wrap_angle(yaw + dyaw),
+                              ds / DT_S, dyaw / DT_S])
+
+
+# ---- shell --------------------------------------------------------------------------------------
+RESEND_AFTER_S = 0.5  # [s] wall: re-send tick k when cmd_vel k has not come back by then
+LOCKSTEP_TIMEOUT_S = 10.0  # [s] wall: then the watchdog brakes and the sim moves on
+
+
+class CommandInbox:
+    """cmd_vel by tick (lockstep) and the newest one (realtime); fed by the zenoh callback."""
+
+    def __init__(self, drops):
+        self.drops = drops
+        self.cv = threading.Condition()
+        self.by_tick: dict[int, tuple[float, float]] = {}
+        self.latest: tuple[int, float, float] | None = None
+
+    def on_payload(self, raw: bytes) -> None:
+        try:
+            msg = decode(raw, TOPICS["cmd_vel"].msgtype)
+            tick = ns_to_tick(messages.stamp_ns(msg))
+            v, w = messages.twist_vw(msg)
+        except (CodecError, MessageRejected, AttributeError) as exc:
+            self.drops.drop("cmd_vel", str(exc))
+            return
+        with self.cv:
+            self.by_tick[tick] = (v, w)
+            if self.latest is None or tick >= self.latest[0]:
+                self.latest = (tick, v, w)
+            self.cv.notify_all()
+
+    def wait(self, tick: int, timeout_s: float) -> tuple[float, float] | None:
+        with self.cv:
+            if not self.cv.wait_for(lambda: tick in self.by_tick, timeout_s):
+                return None
+            for k in [k for k in self.by_tick if k <= tick]:
+                cmd = self.by_tick.pop(k)
+            return cmd
+
+
+def _log_world(rerun, core: SimCore) -> None:
+    from common.world import solids
+
+    sol = solids(core.scenario)
+    rerun.world_frame()
+    rerun.boxes("world/obstacles", [s.center for s in sol], [s.half for s in sol], [s.yaw for s in sol],
+                colors=[[int(255 * c) for c in s.rgba] for s in sol], labels=[s.name for s in sol],
+                static=True)
+    r = core.scenario.robot
+    rerun.boxes("world/robot/body", [[0, 0, r.height_m / 2]],
+                [[r.length_m / 2, r.width_m / 2, r.height_m / 2]], colors=[[230, 140, 25]], static=True)
+
+
+def _log_tick(rerun, core: SimCore, frame: Frame) -> None:
+    x, y, yaw = frame.ground_truth[:3]
+    rerun.pose("world/robot", x, y, yaw)
+    if frame.scan is not None:
+        hit = np.isfinite(frame.scan)
+        a = core.scan_angles[hit] + yaw
+        r = frame.scan[hit]
+        mx, my, mz = core.scenario.sensors.lidar2d.mount_xyz_m
+        ox, oy = x + mx * math.cos(yaw) - my * math.sin(yaw), y + mx * math.sin(yaw) + my * math.cos(yaw)
+        pts = np.column_stack((ox + r * np.cos(a), oy + r * np.sin(a), np.full(len(r), mz)))
+        rerun.points("world/scan", pts, radii=0.03, colors=[255, 40, 40])
+
+
+def publish_frame(outbox: Outbox, core: SimCore, frame: Frame) -> None:
+    """Sensors due at the frame's tick, then clock (the tick protocol's last word)."""
+    ns = tick_to_ns(frame.tick)
+    noise, r = core.scenario.noise, core.scenario.robot
+    outbox.new_tick()
+    outbox.publish("ground_truth/odom", messages.odometry(ns, *frame.ground_truth), ns)
+    enc_var = (r.wheel_radius_m * noise.encoder_sigma_rad) ** 2
+    outbox.publish("odom", messages.odometry(
+        ns, *frame.odom, pose_cov=[enc_var, enc_var, 1e6, 1e6, 1e6, enc_var],
+        twist_cov=[enc_var / DT_S**2, 1e6, 1e6, 1e6, 1e6, enc_var / DT_S**2]), ns)
+    outbox.publish("imu", messages.imu(ns, frame.gyro, frame.accel, noise.gyro_sigma_radps**2,
+                                       noise.accel_sigma_mps2**2), ns)
+    if frame.scan is not None:
+        lidar = core.scenario.sensors.lidar2d
+        outbox.publish("scan", messages.laser_scan(
+            ns, core.scan_angles[0], core.scan_angles[1] - core.scan_angles[0], lidar.range_min_m,
+            lidar.range_max_m, frame.scan, scan_time=SCAN_PERIOD * DT_S), ns)
+    outbox.publish("clock", messages.clock(ns), ns)
+
+
+def main(argv=None) -> int:
+    sys.setswitchinterval(5e-4)
+    ctx, mcap, stop = open_context("sim", __doc__, argv)
+    try:
+        return _run(ctx, mcap, stop)
+    finally:
+        mcap.close()
+        ctx.rerun.close()
+        ctx.bus.close()
+
+
+def _run(ctx: Context, mcap, stop: threading.Event) -> int:
+    sc = ctx.scenario
+    core = SimCore(sc, np.random.default_rng(sc.seed))
+    if isinstance(ctx.args.out, Path) and not ctx.args.no_record:
+        (ctx.args.out / "world.xml").write_text(core.mjcf)
+    outbox = Outbox(ctx.bus, [t.name for t in published_by("sim")], mcap)
+    commands = CommandInbox(ctx.drops)
+    ctx.bus.subscribe("cmd_vel", commands.on_payload)
+    goal_seen = threading.Event()
+    ctx.bus.subscribe("goal_pose", lambda raw: goal_seen.set())
+    _log_world(ctx.rerun, core)
+    if not mesh_barrier(ctx.bus, "sim", stop, 30.0, ctx.log) or not _wait_ready(ctx, goal_seen, stop):
+        return 1
+    ctx.log.info("all processes ready; %s in %s mode", sc.name, "realtime" if ctx.args.realtime else "lockstep")
+    limit_ticks = int(round(sc.time_limit_s * CLOCK_HZ))
+    wall0 = time.monotonic()
+    stale = 0
+    while not stop.is_set() and core.tick <= limit_ticks:
+        k = core.tick
+        frame = core.sense(with_scan=TOPICS["scan"].due(k))
+        publish_frame(outbox, core, frame)
+        ctx.rerun.set_tick(k)
+        _log_tick(ctx.rerun, core, frame)
+        cmd = _command_for(ctx, commands, outbox, k, wall0, stop)
+        if cmd is None:
+            stale += 1
+            cmd = (0.0, 0.0)  # watchdog: brake within the deceleration limit
+        for body in core.step(*cmd):
+            ctx.log.warning("collision with %s at t=%.2f s", body, core.tick * DT_S)
+            outbox.publish("events", messages.event("collision", tick_to_ns(core.tick), "sim",
+                                                    body=body), tick_to_ns(core.tick))
+    if core.tick > limit_ticks:
+        outbox.publish("events", messages.event("timeout", tick_to_ns(core.tick), "sim",
+                                                limit_s=sc.time_limit_s), tick_to_ns(core.tick))
+        stop.wait()
+    ctx.stats.update(ticks=core.tick, stale_commands=stale, collisions=core.collisions,
+                     dropped=ctx.drops.counts, published=outbox.published)
+    if isinstance(ctx.args.out, Path) and not ctx.args.no_record:
+        (ctx.args.out / "sim.stats.json").write_text(json.dumps(ctx.stats, indent=2))
+    return 0
+
+
+def _wait_ready(ctx: Context, goal_seen: threading.Event, stop: threading.Event) -> bool:
+    """Start ticking once every process has passed its mesh barrier and the goal is out."""
+    expected = set(PROCESSES) | {SUPERVISOR}
+    ready: set[str] = set()
+    ctx.bus.watch_alive(lambda name, alive: (ready.add if alive else ready.discard)(name), READY_PREFIX)
+    deadline = time.monotonic() + 30.0
+    while not (expected <= ready and goal_seen.is_set()):
+        if stop.is_set() or time.monotonic() > deadline:
+            ctx.log.error("not ready after 30 s: %s%s", ", ".join(sorted(expected - ready)),
+                          "" if goal_seen.is_set() else " (no goal_pose)")
+            return False
+        time.sleep(0.005)
+    return True
+
+
+def _command_for(ctx, commands: CommandInbox, outbox: Outbox, k: int, wall0: float, stop):
+    if ctx.args.realtime:
+        delay = wall0 + (k + 1) * DT_S - time.monotonic()
+        if delay > 0:
+            stop.wait(delay)
+        latest = commands.latest
+        if latest is None or (k - latest[0]) * DT_S > ctx.scenario.robot.cmd_timeout_s:
+            return None
+        return latest[1], latest[2]
+    waited = 0.0
+    while not stop.is_set() and waited < LOCKSTEP_TIMEOUT_S:
+        cmd = commands.wait(k, RESEND_AFTER_S)
+        if cmd is not None:
+            return cmd
+        waited += RESEND_AFTER_S
+        outbox.resend()
+    if not stop.is_set():
+        ctx.log.warning("no cmd_vel for tick %d after %.0f s: watchdog brakes", k, waited)
+    return None
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

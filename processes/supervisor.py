@@ -1,0 +1,311 @@
+"""supervisor (`zenav run`): starts the five processes, publishes the goal, watches, stops, reports.
+
+Listens on a free loopback port (or --listen), hands the endpoint to the processes it starts, waits
+until every one is ready, publishes goal_pose, then watches `events` (arrived, collision, timeout)
+and the processes themselves. On the end condition (or Ctrl-C) it stops everyone with SIGINT, reads
+the run's MCAP files back and writes summary.json and TUM trajectories. Exit 0 only when the goal
+was reached (ground truth within goal_reached_m) without collision.
+
+Subscribes: events, ground_truth/odom (progress). Publishes: goal_pose.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+
+from common import messages
+from common.bus import Bus
+from common.clock import tick_to_ns
+from common.codec import decode
+from common.config import to_dict
+from common.errors import CodecError, MessageRejected, ZenavError
+from common.node import READY_PREFIX, RateLimitedLog, add_common_flags, mesh_barrier, parse_set, setup_logging
+from common.report import summarize
+from common.scenario import builtin_names, load
+from common.sinks import McapSink, RerunSink, blueprint
+from common.topics import PROCESSES, SUPERVISOR, TOPICS
+
+STOP_GRACE_S = 10.0  # [s] wall a process gets to finish its recording after SIGINT
+READY_TIMEOUT_S = 60.0
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def run_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="zenav run", description="Run a scenario end to end and record it.")
+    add_common_flags(p)
+    p.add_argument("--out", type=Path, default=None, help="run folder (default recordings/<run id>)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    return p
+
+
+class Monitor:
+    """What the supervisor learns from the bus while the run goes on (callback threads)."""
+
+    def __init__(self, log):
+        self.lock = threading.Lock()
+        self.ended = threading.Event()
+        self.events: list[dict] = []
+        self.gt: tuple[int, np.ndarray] | None = None
+        self.drops = RateLimitedLog(log)
+        self.alive: set[str] = set()
+        self.vanished: list[str] = []
+
+    def on_event(self, raw: bytes) -> None:
+        try:
+            body = messages.event_fields(decode(raw, TOPICS["events"].msgtype))
+        except (CodecError, MessageRejected) as exc:
+            self.drops.drop("events", str(exc))
+            return
+        with self.lock:
+            self.events.append(body)
+        if body["kind"] in ("arrived", "collision", "timeout"):
+            self.ended.set()
+
+    def on_gt(self, raw: bytes) -> None:
+        try:
+            msg = decode(raw, TOPICS["ground_truth/odom"].msgtype)
+            state = messages.odometry_state(msg)
+        except (CodecError, MessageRejected) as exc:
+            self.drops.drop("ground_truth/odom", str(exc))
+            return
+        with self.lock:
+            self.gt = (messages.stamp_ns(msg), state)
+
+    def on_alive(self, name: str, alive: bool) -> None:
+        with self.lock:
+            if alive:
+                self.alive.add(name)
+            elif name in self.alive:
+                self.alive.discard(name)
+                self.vanished.append(name)
+
+
+def run(argv=None) -> int:
+    args = run_parser().parse_args(argv)
+    log = setup_logging(SUPERVISOR)
+    try:
+        overrides = parse_set(args.set)
+        if args.seed is not None:
+            overrides["seed"] = args.seed
+        scenario = load(args.scenario, overrides)
+        run_id = f"{datetime.now().strftime('%Y%m%d-%H%M%S')}-{scenario.name}-s{scenario.seed}-{args.drive_with}"
+        out = (args.out or Path("recordings") / run_id).resolve()
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "trajectories").mkdir(exist_ok=True)
+        (out / "scenario.json").write_text(json.dumps(to_dict(scenario), indent=2))
+        listen = args.listen or [f"tcp/127.0.0.1:{free_port()}"]
+        bus = Bus.open(connect=args.connect, listen=listen, namespace=args.namespace)
+    except (ZenavError, OSError) as exc:
+        print(f"zenav run: {exc}", file=sys.stderr)
+        return 2
+    rid = f"{run_id}-{os.getpid()}"
+    mcap = McapSink(out / "supervisor.mcap")
+    rerun = RerunSink(out / "supervisor.rrd", rid, blueprint=blueprint())
+    stop = threading.Event()
+    interrupted = threading.Event()
+    procs: dict[str, subprocess.Popen] = {}
+    wall0 = time.monotonic()
+    outcome = "error"
+    try:
+        import signal
+
+        def on_signal(signum, frame):
+            interrupted.set()
+            stop.set()
+
+        signal.signal(signal.SIGINT, on_signal)
+        signal.signal(signal.SIGTERM, on_signal)
+        monitor = Monitor(log)
+        bus.subscribe("events", monitor.on_event)
+        bus.subscribe("ground_truth/odom", monitor.on_gt)
+        bus.watch_alive(monitor.on_alive)
+        goal_pub = bus.publisher("goal_pose")
+        connect = listen[0].replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]")
+        for name in PROCESSES:
+            procs[name] = _spawn(name, args, scenario.source, connect, out, rid)
+        log.info("run %s: %s, driving with %s, %s -> %s", out, scenario.name, args.drive_with,
+                 "realtime" if args.realtime else "lockstep", listen[0])
+        if not mesh_barrier(bus, SUPERVISOR, stop, READY_TIMEOUT_S, log) or \
+                not _wait_ready(bus, stop, procs, log):
+            outcome = "interrupted" if interrupted.is_set() else "start failed"
+            return 1
+        goal = scenario.goal_poses[0]
+        raw = messages.pose_stamped(0, *goal)
+        from common.codec import encode
+
+        payload = encode(raw, TOPICS["goal_pose"].msgtype)
+        goal_pub.put(payload)
+        mcap.write(f"/{bus.key('goal_pose')}", TOPICS["goal_pose"].msgtype, payload, tick_to_ns(0))
+        rerun.set_tick(0)
+        rerun.points("world/goal", [[goal[0], goal[1], 0.05]], radii=0.12, colors=[[0, 220, 0]])
+        outcome = _watch(args, scenario, monitor, procs, stop, wall0, log)
+        if interrupted.is_set():
+            outcome = "interrupted"
+    finally:
+        _stop_all(procs, log)
+        mcap.close()
+        wall = time.monotonic() - wall0
+        try:
+            summary = summarize(out, scenario, args.drive_with, outcome, wall, rerun)
+        finally:
+            rerun.close()
+            bus.close()
+    _print_summary(summary, out)
+    return 0 if summary["reached_goal"] and summary["collisions"] == 0 else 1
+
+
+def _spawn(name: str, args, scenario_path: str, connect: str, out: Path, rid: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", f"processes.{name}", "--scenario", scenario_path, "--connect", connect,
+           "--drive-with", args.drive_with, "--out", str(out), "--recording-id", rid,
+           "--namespace", args.namespace]
+    for item in args.set:
+        cmd += ["--set", item]
+    if args.seed is not None:
+        cmd += ["--seed", str(args.seed)]
+    if args.realtime:
+        cmd.append("--realtime")
+    logf = open(out / f"{name}.log", "w")
+    # its own process group: Ctrl-C on the terminal reaches the supervisor, which stops the rest
+    return subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def _wait_ready(bus: Bus, stop, procs, log) -> bool:
+    ready: set[str] = set()
+    bus.watch_alive(lambda name, alive: (ready.add if alive else ready.discard)(name), READY_PREFIX)
+    deadline = time.monotonic() + READY_TIMEOUT_S
+    while not set(PROCESSES) <= ready:
+        dead = [n for n, p in procs.items() if p.poll() is not None]
+        if dead:
+            log.error("%s exited during start-up (see its .log in the run folder)", ", ".join(dead))
+            return False
+        if stop.is_set() or time.monotonic() > deadline:
+            log.error("not ready: %s", ", ".join(sorted(set(PROCESSES) - ready)))
+            return False
+        time.sleep(0.01)
+    return True
+
+
+def _watch(args, scenario, monitor: Monitor, procs, stop, wall0: float, log) -> str:
+    last_print = 0.0
+    while not stop.is_set():
+        if monitor.ended.wait(0.05):
+            with monitor.lock:
+                kinds = [e["kind"] for e in monitor.events]
+            for kind in ("collision", "arrived", "timeout"):
+                if kind in kinds:
+                    return kind
+        dead = [n for n, p in procs.items() if p.poll() is not None]
+        if dead:
+            log.error("%s exited unexpectedly (code %s)", dead[0], procs[dead[0]].returncode)
+            return f"{dead[0]} crashed"
+        now = time.monotonic()
+        if not args.quiet and now - last_print > 1.0 and monitor.gt is not None:
+            last_print = now
+            ns, s = monitor.gt
+            t = ns / 1e9
+            gx, gy, _ = scenario.goal_poses[0]
+            print(f"\r  t={t:6.1f} s  pos=({s[0]:5.2f}, {s[1]:5.2f})  to goal {np.hypot(gx - s[0], gy - s[1]):5.2f} m"
+                  f"  {t / (now - wall0):5.1f}x real time", end="", file=sys.stderr, flush=True)
+    return "interrupted"
+
+
+def _stop_all(procs: dict, log) -> None:
+    for p in procs.values():
+        if p.poll() is None:
+            p.send_signal(2)  # SIGINT: each finishes its MCAP and Rerun footer
+    deadline = time.monotonic() + STOP_GRACE_S
+    for name, p in procs.items():
+        try:
+            p.wait(max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            log.error("%s did not stop within %.0f s; killed", name, STOP_GRACE_S)
+            p.kill()
+            p.wait()
+    print("", file=sys.stderr)
+
+
+def _print_summary(summary: dict, out: Path) -> None:
+    est = summary["estimation"]
+    path = summary["path"]
+    lines = [f"run folder: {out}",
+             f"outcome: {summary['outcome']}   reached goal: {summary['reached_goal']}   "
+             f"collisions: {summary['collisions']}   sim {summary['sim_time_s']:.1f} s in "
+             f"{summary['wall_time_s']:.1f} s wall ({summary['realtime_factor']:.1f}x)"]
+    lines.append(f"{'estimator':>16} {'mean pos':>9} {'rms pos':>9} {'max pos':>9} {'mean hdg':>9} {'rms hdg':>9}")
+    for mode, e in est.items():
+        lines.append(f"{mode:>16} {e['mean_pos_err_m']:9.4f} {e['rms_pos_err_m']:9.4f} {e['max_pos_err_m']:9.4f} "
+                     f"{e['mean_heading_err_rad']:9.4f} {e['rms_heading_err_rad']:9.4f}")
+
+    def f(v, fmt=".3f"):
+        return "n/a" if v is None else format(v, fmt)
+
+    lines.append(f"path: mean dev {f(path['mean_dev_m'])} m, max dev {f(path['max_dev_m'])} m, "
+                 f"length {f(path['length_m'], '.2f')} m (planned {f(path['planned_length_m'], '.2f')} m), "
+                 f"within 0.1/0.2/0.5 m {f(path['within_0_1_pct'], '.0f')}/{f(path['within_0_2_pct'], '.0f')}/"
+                 f"{f(path['within_0_5_pct'], '.0f')} %, completion {f(path['completion_time_s'], '.2f')} s")
+    print("\n".join(lines))
+
+
+def scenarios_command(argv=None) -> int:
+    from common.errors import ConfigError
+
+    for name in builtin_names():
+        try:
+            s = load(name)
+            print(f"{name:<14} {s.description}")
+        except ConfigError as exc:
+            print(f"{name:<14} INVALID: {exc}")
+    return 0
+
+
+def process_command(argv) -> int:
+    """`zenav process NAME [flags]`: one process of the pipeline, e.g. on another host."""
+    if not argv or argv[0] not in PROCESSES:
+        print(f"zenav process: expected one of {', '.join(PROCESSES)}", file=sys.stderr)
+        return 2
+    import importlib
+
+    return importlib.import_module(f"processes.{argv[0]}").main(argv[1:])
+
+
+USAGE = """usage: zenav COMMAND [flags]
+  run        run a scenario end to end and record it (zenav run --help)
+  scenarios  list the built-in scenarios
+  process    run one process of the pipeline: zenav process NAME --connect tcp/HOST:PORT"""
+
+
+def cli(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ("-h", "--help"):
+        print(USAGE)
+        return 0 if argv else 2
+    command, rest = argv[0], argv[1:]
+    commands = {"run": run, "scenarios": scenarios_command, "process": process_command}
+    if command not in commands:
+        print(f"zenav: unknown command {command!r}\n{USAGE}", file=sys.stderr)
+        return 2
+    return commands[command](rest)
+
+
+def main(argv=None) -> int:
+    return run(argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(cli())
