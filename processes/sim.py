@@ -280,7 +280,17 @@ def _run(ctx: Context, mcap, stop: threading.Event) -> int:
     commands = CommandInbox(ctx.drops)
     ctx.bus.subscribe("cmd_vel", commands.on_payload)
     goal_seen = threading.Event()
-    ctx.bus.subscribe("goal_pose", lambda raw: goal_seen.set())
+
+    def on_goal(raw: bytes) -> None:
+        try:
+            goal = messages.pose_xyyaw(decode(raw, TOPICS["goal_pose"].msgtype).pose)
+        except (CodecError, MessageRejected, AttributeError) as exc:
+            ctx.drops.drop("goal_pose", str(exc))
+            return
+        ctx.log.info("goal (%.2f, %.2f, %.2f)", *goal)
+        goal_seen.set()
+
+    ctx.bus.subscribe("goal_pose", on_goal)
     _log_world(ctx.rerun, core)
     if not mesh_barrier(ctx.bus, "sim", stop, 30.0, ctx.log) or not _wait_ready(ctx, goal_seen, stop):
         return 1

@@ -1,0 +1,177 @@
+"""The real pipeline: six OS processes over a real zenoh bus on loopback, real MuJoCo, to the goal."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from common.codec import decode
+from common.sinks import read_mcap
+from common.topics import TOPICS
+
+REPO = Path(__file__).resolve().parents[2]
+RUN_TIMEOUT_S = 300
+
+
+def zenav(*args, timeout=RUN_TIMEOUT_S) -> subprocess.CompletedProcess:
+    env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
+    return subprocess.run([sys.executable, "-m", "processes.supervisor", *args], cwd=REPO, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def rerun_cli() -> str:
+    exe = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
+    assert exe, "the rerun CLI ships with rerun-sdk and must be on PATH"
+    return exe
+
+
+@pytest.fixture(scope="module")
+def default_run(tmp_path_factory) -> tuple[subprocess.CompletedProcess, Path]:
+    out = tmp_path_factory.mktemp("run") / "default"
+    result = zenav("run", "--scenario", "default", "--out", str(out), "--quiet")
+    return result, out
+
+
+def test_default_run_reaches_the_goal_without_collision(default_run):
+    result, out = default_run
+    assert result.returncode == 0, result.stdout + result.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["reached_goal"] is True
+    assert summary["collisions"] == 0
+    assert summary["path"]["planned_length_m"] >= 15.0
+    for mode in ("ekf", "odom_only", "dead_reckoning"):
+        e = summary["estimation"][mode]
+        assert set(e) == {"mean_pos_err_m", "rms_pos_err_m", "max_pos_err_m", "mean_heading_err_rad",
+                          "rms_heading_err_rad"}
+        assert all(np.isfinite(v) for v in e.values())
+    for key in ("mean_dev_m", "max_dev_m", "length_m", "planned_length_m", "smoothness_rad",
+                "within_0_1_pct", "within_0_2_pct", "within_0_5_pct", "completion_time_s"):
+        assert summary["path"][key] is not None, key
+    assert summary["realtime_factor"] > 0
+    assert "reached goal: True" in result.stdout
+
+
+def test_every_mcap_message_decodes_as_the_type_its_schema_names(default_run):
+    _, out = default_run
+    mcaps = sorted(out.glob("*.mcap"))
+    assert {p.stem for p in mcaps} == {"sim", "estimator", "mapper", "planner", "controller", "supervisor"}
+    seen_topics = set()
+    for path in mcaps:
+        n = 0
+        for topic, msgtype, _, raw in read_mcap(path):
+            name = topic.split("/", 2)[2]
+            assert TOPICS[name].msgtype == msgtype
+            decode(raw, msgtype)
+            seen_topics.add(name)
+            n += 1
+        assert n > 0, path
+    assert {"clock", "odom", "imu", "scan", "ground_truth/odom", "estimate/ekf", "map", "costmap",
+            "plan", "cmd_vel", "goal_pose", "events"} <= seen_topics
+
+
+def test_recordings_pass_the_rerun_checks(default_run):
+    _, out = default_run
+    rerun = rerun_cli()
+    for path in sorted(out.glob("*.mcap")):
+        check = subprocess.run([rerun, "mcap", "check", str(path)], capture_output=True, text=True)
+        assert check.returncode == 0, check.stdout + check.stderr
+        conv = subprocess.run([rerun, "mcap", "convert", str(path), "--disable-raw-fallback", "-o",
+                               str(out / f"{path.stem}.converted.rrd.tmp")], capture_output=True, text=True)
+        assert conv.returncode == 0, conv.stdout + conv.stderr
+    rrds = sorted(out.glob("*.rrd"))
+    assert len(rrds) == 6
+    verify = subprocess.run([rerun, "rrd", "verify", *map(str, rrds)], capture_output=True, text=True)
+    assert verify.returncode == 0, verify.stdout + verify.stderr
+    assert "6 files verified without error" in verify.stdout + verify.stderr
+
+
+def test_trajectories_have_one_line_per_tick(default_run):
+    _, out = default_run
+    gt = np.loadtxt(out / "trajectories" / "ground_truth.tum", ndmin=2)
+    assert gt.shape[1] == 8
+    assert np.allclose(np.diff(gt[:, 0]), 1 / 60, atol=1e-6)
+    for mode in ("ekf", "odom_only", "dead_reckoning"):
+        est = np.loadtxt(out / "trajectories" / f"{mode}.tum", ndmin=2)
+        assert abs(len(est) - len(gt)) <= 1
+        assert np.allclose(np.linalg.norm(est[:, 4:8], axis=1), 1.0)
+
+
+def test_unknown_scenario_exits_2_with_one_line():
+    result = zenav("run", "--scenario", "no_such_place", timeout=60)
+    assert result.returncode == 2
+    lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "unknown scenario 'no_such_place'" in lines[0]
+
+
+def test_bad_flag_exits_non_zero_with_a_reason():
+    result = zenav("run", "--no-such-flag", timeout=60)
+    assert result.returncode == 2
+    assert "unrecognized arguments: --no-such-flag" in result.stderr
+
+
+def test_unknown_command_exits_2():
+    result = zenav("fly", timeout=60)
+    assert result.returncode == 2
+    assert "unknown command 'fly'" in result.stderr
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+GARBAGE = [b"", b"\x00", b"garbage bytes on the bus", b"\x00\x01\x00\x00" + b"\xff" * 7,
+           os.urandom(64)]
+
+
+def test_garbage_on_every_topic_is_dropped_and_the_run_carries_on(tmp_path):
+    from common.bus import Bus
+
+    port = _free_port()
+    out = tmp_path / "garbage"
+    env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
+    proc = subprocess.Popen([sys.executable, "-m", "processes.supervisor", "run", "--out", str(out),
+                             "--quiet", "--listen", f"tcp/127.0.0.1:{port}"], cwd=REPO, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    stop = threading.Event()
+
+    def spam() -> None:
+        with Bus.open(connect=[f"tcp/127.0.0.1:{port}"], connect_timeout_s=30) as bus:
+            pubs = {name: bus.publisher(name) for name in TOPICS}
+            while not stop.is_set():
+                for name, pub in pubs.items():
+                    for raw in GARBAGE:
+                        pub.put(raw)
+                time.sleep(0.2)
+
+    spammer = threading.Thread(target=spam, daemon=True)
+    time.sleep(3.0)  # let the supervisor open its port first
+    spammer.start()
+    try:
+        stdout, stderr = proc.communicate(timeout=RUN_TIMEOUT_S)
+    finally:
+        stop.set()
+        spammer.join(10)
+    assert proc.returncode == 0, stdout + stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["reached_goal"] and summary["collisions"] == 0
+    stats = summary["process_stats"]
+    for name in ("sim", "estimator", "mapper", "planner", "controller"):
+        assert sum(stats[name]["dropped"].values()) > 0, (name, stats[name])
+    # nothing garbage made it into a recording
+    for path in out.glob("*.mcap"):
+        for topic, msgtype, _, raw in read_mcap(path):
+            decode(raw, msgtype)
+    est = np.loadtxt(out / "trajectories" / "ekf.tum", ndmin=2)
+    assert np.all(np.isfinite(est))
