@@ -105,6 +105,31 @@ def laser_scan(ns: int, angle_min: float, angle_increment: float, range_min: flo
         intensities=np.zeros(0, dtype=np.float32))
 
 
+def point_cloud(ns: int, xyz: np.ndarray, frame_id: str = BASE_FRAME):
+    """sensor_msgs/PointCloud2 of (N, 3) points [m] in `frame_id` (base_link by default): fields
+    x, y, z as float32, point_step 12, one row (height 1), dense."""
+    PointField = TYPES["sensor_msgs/msg/PointField"]
+    pts = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1, 3)
+    fields = [PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1)
+              for i, n in enumerate("xyz")]
+    return TYPES["sensor_msgs/msg/PointCloud2"](
+        header=header(ns, frame_id), height=1, width=len(pts), fields=fields, is_bigendian=False,
+        point_step=12, row_step=12 * len(pts), data=pts.view(np.uint8).ravel(), is_dense=True)
+
+
+def point_cloud_xyz(msg) -> np.ndarray:
+    """(N, 3) float64 points of a PointCloud2 written by `point_cloud` (x, y, z float32 first)."""
+    names = [f.name for f in msg.fields[:3]]
+    if names != ["x", "y", "z"] or msg.point_step < 12 or msg.is_bigendian:
+        raise MessageRejected(f"point cloud layout {names}/{msg.point_step} is not x, y, z float32")
+    n = int(msg.width) * int(msg.height)
+    raw = np.asarray(msg.data, dtype=np.uint8)
+    if len(raw) != n * msg.point_step:
+        raise MessageRejected(f"point cloud of {n} points carries {len(raw)} bytes")
+    rows = raw.reshape(n, msg.point_step)[:, :12].copy()
+    return require_finite(rows.view(np.float32).reshape(n, 3).astype(np.float64), "point cloud")
+
+
 def twist_stamped(ns: int, v: float, w: float):
     twist = Twist(linear=Vector3(x=float(v), y=0.0, z=0.0), angular=Vector3(x=0.0, y=0.0, z=float(w)))
     return TYPES["geometry_msgs/msg/TwistStamped"](header=header(ns, BASE_FRAME), twist=twist)

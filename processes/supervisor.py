@@ -287,7 +287,15 @@ def process_command(argv) -> int:
 USAGE = """usage: zenav COMMAND [flags]
   run        run a scenario end to end and record it (zenav run --help)
   scenarios  list the built-in scenarios
-  process    run one process of the pipeline: zenav process NAME --connect tcp/HOST:PORT"""
+  process    run one process of the pipeline: zenav process NAME --connect tcp/HOST:PORT
+  compare    the study's comparison of the three estimators, as a report
+  replay     feed a recording to the processes again and compare what they publish
+  diff       two runs' summaries and per-topic divergence side by side
+  bench      the benchmark: real-time factor, latencies, per-operation costs"""
+
+# commands that live in their own module, imported only when used: name -> module with main(argv)
+TOOL_COMMANDS = {"compare": "processes.compare", "replay": "processes.replay",
+                 "diff": "processes.replay", "bench": "processes.bench"}
 
 
 def cli(argv=None) -> int:
@@ -297,6 +305,11 @@ def cli(argv=None) -> int:
         return 0 if argv else 2
     command, rest = argv[0], argv[1:]
     commands = {"run": run, "scenarios": scenarios_command, "process": process_command}
+    if command in TOOL_COMMANDS:
+        import importlib
+
+        module = importlib.import_module(TOOL_COMMANDS[command])
+        return module.main([command, *rest]) if command == "diff" else module.main(rest)
     if command not in commands:
         print(f"zenav: unknown command {command!r}\n{USAGE}", file=sys.stderr)
         return 2
