@@ -293,9 +293,9 @@ USAGE = """usage: zenav COMMAND [flags]
   diff       two runs' summaries and per-topic divergence side by side
   bench      the benchmark: real-time factor, latencies, per-operation costs"""
 
-# commands that live in their own module, imported only when used: name -> module with main(argv)
-TOOL_COMMANDS = {"compare": "processes.compare", "replay": "processes.replay",
-                 "diff": "processes.replay", "bench": "processes.bench"}
+# commands that live in their own module, imported only when used: name -> "module:function(argv)"
+TOOL_COMMANDS = {"compare": "processes.compare:main", "replay": "processes.replay:main",
+                 "diff": "processes.replay:diff_main", "bench": "processes.bench:main"}
 
 
 def cli(argv=None) -> int:
@@ -308,8 +308,8 @@ def cli(argv=None) -> int:
     if command in TOOL_COMMANDS:
         import importlib
 
-        module = importlib.import_module(TOOL_COMMANDS[command])
-        return module.main([command, *rest]) if command == "diff" else module.main(rest)
+        module, function = TOOL_COMMANDS[command].split(":")
+        return getattr(importlib.import_module(module), function)(rest)
     if command not in commands:
         print(f"zenav: unknown command {command!r}\n{USAGE}", file=sys.stderr)
         return 2
