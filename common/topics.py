@@ -56,8 +56,9 @@ _TOPICS = [
     Topic("costmap", "nav_msgs/msg/OccupancyGrid", "mapper", SCAN_PERIOD),
     Topic("goal_pose", "geometry_msgs/msg/PoseStamped", SUPERVISOR, None),
     # DESIGN.md lists `plan` as on-change; lockstep needs to know when to wait for it, so the planner
-    # publishes its current plan at the map rate (the same path until it replans).
-    Topic("plan", "nav_msgs/msg/Path", "planner", SCAN_PERIOD),
+    # publishes its current plan at the map rate (the same path until it replans), half a period
+    # after each costmap (see PIPELINE_LAG).
+    Topic("plan", "nav_msgs/msg/Path", "planner", SCAN_PERIOD, phase=SCAN_PERIOD // 2),
     Topic("cmd_vel", "geometry_msgs/msg/TwistStamped", "controller", 1),
 ]
 TOPICS: dict[str, Topic] = {t.name: t for t in _TOPICS}
@@ -74,6 +75,12 @@ def published_by(process: str) -> list[Topic]:
     return [t for t in _TOPICS if t.publisher == process]
 
 
+# The planner uses the costmap of 3 ticks ago and the controller the plan of 3 ticks ago (50 ms
+# each, about what a real robot's planning stack adds): the mapper and planner then work beside the
+# sim -> estimator -> controller loop instead of inside it, and the schedule stays static.
+PIPELINE_LAG = SCAN_PERIOD // 2
+
+
 @dataclass(frozen=True)
 class Input:
     """One input of a process: `topic` stamped at tick k - lag is due when the topic is due then."""
@@ -88,18 +95,16 @@ def inputs_of(process: str, drive_with: str = "ekf") -> list[Input]:
     if drive_with not in ESTIMATE_MODES:
         raise ConfigError(f"--drive-with {drive_with!r}: expected one of {', '.join(ESTIMATE_MODES)}")
     estimate = f"estimate/{drive_with}"
+    lag = PIPELINE_LAG
     table = {
         "sim": [Input("cmd_vel")],
         # cmd_vel of tick k-1 is what the robot executed between k-1 and k (dead reckoning).
         "estimator": [Input("clock"), Input("odom"), Input("imu"), Input("cmd_vel", lag=1)],
         "mapper": [Input("clock"), Input("scan"), Input(estimate)],
-        "planner": [Input("clock"), Input("costmap"), Input(estimate), Input("goal_pose", latched=True)],
-        "controller": [
-            Input("clock"),
-            Input(estimate),
-            Input("plan"),
-            Input("goal_pose", latched=True),
-        ],
+        "planner": [Input("clock"), Input("costmap", lag=lag), Input(estimate),
+                    Input("goal_pose", latched=True)],
+        "controller": [Input("clock"), Input(estimate), Input("plan", lag=lag),
+                       Input("goal_pose", latched=True)],
     }
     if process not in table:
         raise ConfigError(f"unknown process {process!r}; known: {', '.join(table)}")
