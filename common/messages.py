@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import math
+from functools import cache
 
 import numpy as np
+from rosbags.typesys.base import Nodetype
 
 from common.clock import ns_to_stamp, stamp_to_ns
 from common.codec import TYPES
@@ -164,6 +166,19 @@ def path_xyyaw(msg) -> np.ndarray:
     return np.array([pose_xyyaw(ps.pose) for ps in msg.poses])
 
 
+def path_with_z(ns: int, poses_xyyawz: np.ndarray):
+    """nav_msgs/Path through (N, 4) (x [m], y [m], yaw [rad], z): the planner's z is the clearance [m]."""
+    PoseStamped = TYPES["geometry_msgs/msg/PoseStamped"]
+    h = header(ns)
+    return TYPES["nav_msgs/msg/Path"](
+        header=h, poses=[PoseStamped(header=h, pose=pose(x, y, yaw, z)) for x, y, yaw, z in poses_xyyawz])
+
+
+def path_z(msg) -> np.ndarray:
+    """(N,) z of each pose of a Path (the planner's clearance along the plan [m])."""
+    return np.array([ps.pose.position.z for ps in msg.poses], dtype=float)
+
+
 def occupancy_grid(ns: int, resolution_m: float, origin_xy, data: np.ndarray):
     """nav_msgs/OccupancyGrid of an int8 (H, W) array, row 0 at origin_y (ROS convention)."""
     height, width = data.shape
@@ -196,6 +211,57 @@ def event_fields(msg) -> dict:
     if not isinstance(body, dict) or "kind" not in body:
         raise MessageRejected("event has no 'kind'")
     return body
+
+
+FLOAT_TYPES = ("float32", "float64")
+# LaserScan: +-inf and NaN in ranges are legal (REP 117: no return / invalid measurement)
+NON_FINITE_ALLOWED = {("sensor_msgs/msg/LaserScan", "ranges"), ("sensor_msgs/msg/LaserScan", "intensities")}
+
+
+@cache
+def _float_fields(msgtype: str) -> tuple:
+    """(name, kind, sub) for every float-bearing field: kind 'scalar', 'array', 'msg' (sub = its
+    type) or 'msgs' (a sequence of messages of type sub). Built once per type from the typestore."""
+    from common.codec import TYPESTORE
+
+    out = []
+    for name, (node, spec) in TYPESTORE.fielddefs[msgtype][1]:
+        if (msgtype, name) in NON_FINITE_ALLOWED:
+            continue
+        if node == Nodetype.BASE and spec[0] in FLOAT_TYPES:
+            out.append((name, "scalar", None))
+        elif node == Nodetype.NAME:
+            if _float_fields(spec):
+                out.append((name, "msg", spec))
+        elif node in (Nodetype.ARRAY, Nodetype.SEQUENCE):
+            inner_node, inner_spec = spec[0]
+            if inner_node == Nodetype.BASE and inner_spec[0] in FLOAT_TYPES:
+                out.append((name, "array", None))
+            elif inner_node == Nodetype.NAME and _float_fields(inner_spec):
+                out.append((name, "msgs", inner_spec))
+    return tuple(out)
+
+
+def non_finite_field(msg, msgtype: str, prefix: str = "") -> str | None:
+    """Dotted name of the first float field holding NaN or +-inf, or None when all are finite."""
+    for name, kind, sub in _float_fields(msgtype):
+        value = getattr(msg, name)
+        if kind == "scalar":
+            if not math.isfinite(value):
+                return prefix + name
+        elif kind == "array":
+            if not np.all(np.isfinite(value)):
+                return prefix + name
+        elif kind == "msg":
+            bad = non_finite_field(value, sub, f"{prefix}{name}.")
+            if bad:
+                return bad
+        else:
+            for i, item in enumerate(value):
+                bad = non_finite_field(item, sub, f"{prefix}{name}[{i}].")
+                if bad:
+                    return bad
+    return None
 
 
 def require_finite(a: np.ndarray, what: str) -> np.ndarray:

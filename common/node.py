@@ -121,6 +121,7 @@ class Inbox:
         self._held: dict[tuple[str, int], object] = {}
         self._latched: dict[str, object] = {}
         self._latest: dict[str, tuple[int, object]] = {}
+        self.first_tick: int | None = None  # the tick this process joined at (its first clock)
         self.next_tick = 0  # every tick below this one is handled
         self.last_handled = -1
         self._resend = False
@@ -133,8 +134,12 @@ class Inbox:
             try:
                 msg = decode(raw, msgtype)
                 tick = ns_to_tick(messages.stamp_ns(msg))
-            except (CodecError, MessageRejected, AttributeError) as exc:
+                bad = messages.non_finite_field(msg, msgtype)
+            except (CodecError, MessageRejected, AttributeError, TypeError) as exc:
                 self.drops.drop(topic_name, str(exc))
+                return
+            if bad:
+                self.drops.drop(topic_name, f"non-finite {bad}")
                 return
             self._store(topic_name, specs, tick, msg)
 
@@ -147,27 +152,40 @@ class Inbox:
                 self._cv.notify_all()
                 return
             if self.realtime:
-                self._latest[topic_name] = (tick, msg)
-                self._cv.notify_all()
+                if tick >= self._latest.get(topic_name, (-1,))[0]:
+                    self._latest[topic_name] = (tick, msg)
+                    self._cv.notify_all()
                 return
             if not TOPICS[topic_name].due(tick):
                 self.drops.drop(topic_name, f"stamp of tick {tick} is off its schedule")
                 return
-            if tick > self.next_tick + FUTURE_WINDOW_TICKS:
-                self.drops.drop(topic_name, f"stamp of tick {tick} is from the future "
-                                            f"(handling {self.next_tick})")
+            if self.first_tick is None and topic_name == "clock":
+                # the first clock fixes where this process joins the run: 0 at a fresh start, the
+                # current tick after a restart (the sim re-sends the tick it is waiting on)
+                self.first_tick = self.next_tick = tick
+            base = self.next_tick if self.first_tick is not None else tick
+            if tick > base + FUTURE_WINDOW_TICKS:
+                self.drops.drop(topic_name, f"stamp of tick {tick} is from the future (handling {base})")
                 return
             for spec in specs:
                 k = tick + spec.lag
-                if k >= self.next_tick and runs_at(self.process, k):
-                    self._held[(topic_name, k)] = msg
-                elif topic_name == "clock" and tick == self.last_handled:
-                    self._resend = True  # the sim re-sent a tick we handled: our output got lost
+                if self.first_tick is not None and k < self.next_tick:
+                    if topic_name == "clock" and tick == self.last_handled:
+                        self._resend = True  # the sim re-sent a tick we handled: our output got lost
+                    continue
+                if runs_at(self.process, k):
+                    # first valid message wins: a re-send is identical, a late forgery is ignored
+                    self._held.setdefault((topic_name, k), msg)
             self._cv.notify_all()
+
+    def wait_first_tick(self, timeout_s: float) -> int | None:
+        with self._cv:
+            self._cv.wait_for(lambda: self.first_tick is not None, timeout_s)
+            return self.first_tick
 
     def take(self, tick: int, timeout_s: float) -> dict | None:
         """The inputs of `tick` once all are held (lockstep), else None after `timeout_s`."""
-        needed = due_inputs(self.inputs, tick)
+        needed = due_inputs(self.inputs, tick, since=self.first_tick or 0)
         latched = [i.topic for i in self.inputs if i.latched]
         with self._cv:
             ready = self._cv.wait_for(
@@ -229,9 +247,11 @@ class Outbox:
         return len(self._last)
 
 
-def mesh_barrier(bus: Bus, name: str, stop: threading.Event, timeout_s: float, log) -> bool:
+def mesh_barrier(bus: Bus, name: str, stop: threading.Event, timeout_s: float, log,
+                 abort=lambda: False) -> bool:
     """Declare health/<name>, wait until this process sees every process's health token (so a direct
-    link to each exists and their subscribers are known), then declare ready/<name>."""
+    link to each exists and their subscribers are known), then declare ready/<name>. Gives up on
+    `stop`, on `abort()` (e.g. a child died) or after timeout_s."""
     expected = set(PROCESSES) | {SUPERVISOR}
     seen: set[str] = set()
     cv = threading.Condition()
@@ -246,6 +266,8 @@ def mesh_barrier(bus: Bus, name: str, stop: threading.Event, timeout_s: float, l
     deadline = time.monotonic() + timeout_s
     with cv:
         while not expected <= seen:
+            if abort():
+                return False
             if stop.is_set() or time.monotonic() > deadline:
                 log.error("peers missing after %.0f s: %s", timeout_s, ", ".join(sorted(expected - seen)))
                 return False
@@ -313,9 +335,15 @@ def run_process(name: str, doc: str, make_shell, argv=None) -> int:
 
 
 def _loop(name, ctx, shell, inbox, outbox, stop) -> None:
-    tick = 0
+    tick = None
     resent = 0
     while not stop.is_set():
+        if tick is None and not ctx.args.realtime:
+            tick = inbox.wait_first_tick(0.1)
+            if tick is None:
+                continue
+            if tick > 0:
+                ctx.log.info("joining the run at tick %d", tick)
         if ctx.args.realtime:
             got = inbox.take_latest(0.1)
             if got is None:

@@ -111,9 +111,11 @@ def inputs_of(process: str, drive_with: str = "ekf") -> list[Input]:
     return table[process]
 
 
-def due_inputs(inputs: list[Input], tick: int) -> list[str]:
-    """Names of the scheduled (non-latched) inputs that must be held before handling `tick`."""
-    return [i.topic for i in inputs if not i.latched and TOPICS[i.topic].due(tick - i.lag)]
+def due_inputs(inputs: list[Input], tick: int, since: int = 0) -> list[str]:
+    """Names of the scheduled (non-latched) inputs that must be held before handling `tick`, for a
+    process that joined at tick `since` (inputs stamped before it joined cannot be waited for)."""
+    return [i.topic for i in inputs
+            if not i.latched and tick - i.lag >= since and TOPICS[i.topic].due(tick - i.lag)]
 
 
 def runs_at(process: str, tick: int) -> bool:

@@ -298,13 +298,16 @@ def _run(ctx: Context, mcap, stop: threading.Event) -> int:
     limit_ticks = int(round(sc.time_limit_s * CLOCK_HZ))
     wall0 = time.monotonic()
     stale = 0
+    latencies: list[float] = []
     while not stop.is_set() and core.tick <= limit_ticks:
         k = core.tick
         frame = core.sense(with_scan=TOPICS["scan"].due(k))
         publish_frame(outbox, core, frame)
+        clock_sent = time.perf_counter()
         ctx.rerun.set_tick(k)
         _log_tick(ctx.rerun, core, frame)
         cmd = _command_for(ctx, commands, outbox, k, wall0, stop)
+        latencies.append(time.perf_counter() - clock_sent)
         if cmd is None:
             stale += 1
             cmd = (0.0, 0.0)  # watchdog: brake within the deceleration limit
@@ -316,6 +319,12 @@ def _run(ctx: Context, mcap, stop: threading.Event) -> int:
         outbox.publish("events", messages.event("timeout", tick_to_ns(core.tick), "sim",
                                                 limit_s=sc.time_limit_s), tick_to_ns(core.tick))
         stop.wait()
+    if latencies:
+        # tick latency: clock k sent -> cmd_vel k held, wall time (what issue #9's target is about)
+        lat_ms = np.array(latencies) * 1e3
+        ctx.stats["tick_latency_ms"] = dict(zip(("p50", "p90", "p99", "max"),
+                                                np.percentile(lat_ms, [50, 90, 99, 100]).round(3).tolist()))
+        ctx.stats["loop_wall_s"] = round(time.monotonic() - wall0, 3)
     ctx.stats.update(ticks=core.tick, stale_commands=stale, collisions=core.collisions,
                      dropped=ctx.drops.counts, published=outbox.published)
     if isinstance(ctx.args.out, Path) and not ctx.args.no_record:

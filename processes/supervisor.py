@@ -141,7 +141,8 @@ def run(argv=None) -> int:
             procs[name] = _spawn(name, args, scenario.source, connect, out, rid)
         log.info("run %s: %s, driving with %s, %s -> %s", out, scenario.name, args.drive_with,
                  "realtime" if args.realtime else "lockstep", listen[0])
-        if not mesh_barrier(bus, SUPERVISOR, stop, READY_TIMEOUT_S, log) or \
+        if not mesh_barrier(bus, SUPERVISOR, stop, READY_TIMEOUT_S, log,
+                            abort=lambda: _died_at_start(procs, log)) or \
                 not _wait_ready(bus, stop, procs, log):
             outcome = "interrupted" if interrupted.is_set() else "start failed"
             return 1
@@ -185,14 +186,19 @@ def _spawn(name: str, args, scenario_path: str, connect: str, out: Path, rid: st
     return subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, start_new_session=True)
 
 
+def _died_at_start(procs, log) -> bool:
+    dead = [n for n, p in procs.items() if p.poll() is not None]
+    if dead:
+        log.error("%s exited during start-up (see its .log in the run folder)", ", ".join(dead))
+    return bool(dead)
+
+
 def _wait_ready(bus: Bus, stop, procs, log) -> bool:
     ready: set[str] = set()
     bus.watch_alive(lambda name, alive: (ready.add if alive else ready.discard)(name), READY_PREFIX)
     deadline = time.monotonic() + READY_TIMEOUT_S
     while not set(PROCESSES) <= ready:
-        dead = [n for n, p in procs.items() if p.poll() is not None]
-        if dead:
-            log.error("%s exited during start-up (see its .log in the run folder)", ", ".join(dead))
+        if _died_at_start(procs, log):
             return False
         if stop.is_set() or time.monotonic() > deadline:
             log.error("not ready: %s", ", ".join(sorted(set(PROCESSES) - ready)))
