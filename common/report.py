@@ -76,6 +76,8 @@ def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: f
             estimation[mode] = estimation_errors(ref[:, :3], est[:, :3])
             err = np.linalg.norm(est[:, :2] - ref[:, :2], axis=1)
             log_series(rerun, f"metrics/position_error/{mode}", ticks, err)
+    from common.nees import add_to_summary  # heading errors, the EKF's NEES (issue 4)
+    add_to_summary(out, namespace, gt_ticks, gt, estimation, rerun)
     plans = read_plans(out / "planner.mcap", namespace)
     drive = gt_ticks <= end_tick
     completion = end_tick / CLOCK_HZ if arrived else None

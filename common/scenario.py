@@ -97,19 +97,33 @@ class Noise:
 # ---- process parameters -------------------------------------------------------------------------
 @dataclass(frozen=True)
 class EkfParams:
-    """Process noise (per second, continuous white-noise densities) and measurement noise (1 sigma)."""
+    """The EKF over [x, y, yaw, v, w, b_g] (processes/estimator.py).
 
-    odom_mode: str = "velocity"  # velocity: fuse odometry's (v, w); pose: the study's H = I on (x, y, yaw, v, w)
-    q_xy_m2ps: float = 1e-4
-    q_yaw_rad2ps: float = 1e-4
-    q_v_m2ps3: float = 1.0
-    q_w_rad2ps3: float = 1.0
-    odom_xy_sigma_m: float = 0.05
-    odom_yaw_sigma_rad: float = 0.05
-    odom_v_sigma_mps: float = 0.05
-    odom_w_sigma_radps: float = 0.05
-    gyro_sigma_radps: float = 0.01
-    init_sigma: float = 0.01  # initial state sigma in every component (the start pose is known)
+    Process noise: continuous white-noise densities (the discrete Q of a step is density * dt).
+    Measurement noise: 1 sigma. Defaults tuned so the EKF's average NEES against ground truth lies in
+    its 95 % band on the built-in scenarios (tests/unit/test_ekf.py, `zenav compare`)."""
+
+    odom_mode: str = "velocity"  # velocity: fuse odometry's (v, w); pose: also its (x, y, yaw), as the study
+    q_xy_m2ps: float = 2e-5  # [m^2/s] pose random walk beyond the rates: slip, the unicycle's idealisation
+    q_yaw_rad2ps: float = 1e-6  # [rad^2/s]
+    q_v_m2ps3: float = 4.0  # [m^2/s^3] acceleration as white noise (robot: up to 2 m/s^2)
+    q_w_rad2ps3: float = 4.0  # [rad^2/s^3]
+    q_bias_rad2ps3: float = 1e-8  # [rad^2/s^3] gyro bias random walk (realistic: (1e-4 rad/s/sqrt(s))^2)
+    odom_xy_sigma_m: float = 0.05  # [m] pose mode only
+    odom_yaw_sigma_rad: float = 0.02  # [rad] pose mode only
+    odom_v_sigma_mps: float = 0.02  # [m/s]
+    # odometry's yaw rate lags the chassis and under-reports turns (scrub, slip): it is trusted far
+    # less than the gyro, and less the faster the robot turns
+    odom_w_sigma_radps: float = 0.1  # [rad/s]
+    odom_w_sigma_per_radps: float = 0.5  # yaw-rate error per unit yaw rate
+    gyro_sigma_radps: float = 0.01  # [rad/s]
+    init_xy_sigma_m: float = 0.01  # the start pose is known
+    init_yaw_sigma_rad: float = 0.005
+    init_v_sigma_mps: float = 0.01  # the robot starts at rest
+    init_w_sigma_radps: float = 0.01
+    init_bias_sigma_radps: float = 0.002  # [rad/s] a MEMS gyro's turn-on bias
+    gate_probability: float = 0.9999  # an innovation less likely than this under S is an outlier
+    silent_after_s: float = 0.25  # [s] without a fused measurement before a sensor is flagged silent
 
 
 @dataclass(frozen=True)
