@@ -1,155 +1,326 @@
-"""planner: OMPL paths from the current estimate to the goal over the costmap.
+"""planner: paths the robot can drive, from the current estimate to the goal, over the costmap.
 
-Subscribes: clock, costmap (10 Hz), estimate/<drive-with>, goal_pose (latched).
-Publishes at every costmap tick (10 Hz): plan (nav_msgs/Path, the current plan; the same path until
-it replans, empty while there is none). Replans when there is no plan, the goal changed, the new
-costmap makes the rest of the plan collide, or the robot is off the plan by more than
-`REPLAN_OFF_PLAN_M`; the old plan is kept until a new one exists.
+Subscribes: clock, costmap (10 Hz, 3 ticks old), estimate/<drive-with>, goal_pose (latched).
+Goals: goal_pose only starts the run; the goal driven to is the scenario's goals in order,
+advanced on plan ticks from the drive estimate (common/goals.py GoalSequence), so planner and
+controller switch at the same tick.
+Publishes at every plan tick (10 Hz): plan (nav_msgs/Path, the current plan; the same path until it
+replans, empty while there is none). Each pose's position.z is the footprint's clearance [m] to the
+nearest lethal cell of the costmap the plan was made on (common/footprint.py), not a height.
 
-A state is valid when the costmap cost under it is below the cost of a cell one circumscribed
-radius plus `clearance_m` from the nearest obstacle: the whole footprint, at any heading, stays
-clear, so the robot may turn on the spot anywhere on the path (the Nova Carter's minimum turning
-radius is 0 m).
+Validity: the robot's rectangle (0.730 x 0.499 m), rotated with the state's yaw, covered by three
+discs looked up in the distance field of the costmap's lethal cells, keeps `clearance_m`. Unknown
+cells count as free (the map fills in as the robot drives; a plan that turns out blocked is
+replaced). Clearance is preferred, not only required: each query first asks for
+`preferred_clearance_m` and only falls back to `clearance_m` when no such path is found. (The OMPL
+2.0.1 nanobind bindings do not dispatch a Python override of StateCostIntegralObjective.stateCost,
+checked: the override is never called, so a costmap cost objective cannot be written in Python.)
+
+Motion models (`planner.motion_model`): se2 (the Nova Carter turns on the spot: the plan is
+driven as its x-y curve with the heading along it, and that drive, including the turns on the spot
+at start and end, is checked again before it is accepted), reeds_shepp and dubins (OMPL's curves
+with `turning_radius_m`; reeds_shepp reverses at cusps). Planners: rrtconnect (first solution),
+rrtstar, informedrrtstar, bitstar (optimising, path length), astar (the study's grid A*, a baseline).
+
+Determinism: OMPL's RNG is seeded from the scenario seed; optimising planners stop after
+`check_budget` validity checks, not after a time, so lockstep runs repeat. What remains
+time-dependent: `solve_time_s` is a wall-clock cap that only ends a query that would run longer.
+
+Replans when there is no plan, the goal changed, the rest of the plan is within
+`blocked_clearance_m` of a lethal cell on the new costmap, or the estimate is more than
+`replan_off_plan_m` off the plan; the old plan is kept until a new one exists.
 """
 
 from __future__ import annotations
 
+import heapq
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from common.geometry import point_to_polyline_distance
-from common.grid import INSCRIBED, UNKNOWN, GridSpec, costmap_threshold
-from common.scenario import MapperParams, PlannerParams, RobotParams
+from common.footprint import GridFootprint, distance_field
+from common.geometry import point_to_polyline_distance, wrap_angle
+from common.goals import GoalSequence
+from common.grid import GridSpec
+from common.scenario import PlannerParams, RobotParams
 
-REPLAN_OFF_PLAN_M = 0.5  # [m] the robot this far from its plan gets a new one
-START_RELAX_M = 0.5  # [m] near the start (and goal) only lethal/inscribed cells are refused
+END_RELAX_M = 0.5  # [m] within this of the start (or goal) a state only has to be collision-free
+END_MIN_CLEARANCE_M = 0.02  # [m] what "collision-free" keeps near the ends
+_SEEDED = False  # OMPL's global seed can only be set before its first random number
 
 
 # ---- core ---------------------------------------------------------------------------------------
 @dataclass
 class PlanResult:
-    path: np.ndarray | None  # (N, 3) x [m], y [m], yaw [rad]
-    status: str  # "ok", "kept", "replanned", "failed"
+    path: np.ndarray | None  # (N, 4) x [m], y [m], yaw [rad], clearance [m]
+    status: str  # "ok", "replanned", "failed"
     reason: str = ""
+    info: dict = field(default_factory=dict)  # of the query made this tick: checks, clearance asked
 
 
-def densify(points: np.ndarray, spacing_m: float, goal_yaw: float) -> np.ndarray:
-    """(M, 2) polyline -> (N, 3) poses every <= spacing_m, yaw along each segment, goal yaw last."""
-    out = [points[:1]]
-    for a, b in zip(points[:-1], points[1:]):
+def tangent_yaws(xy: np.ndarray, start_yaw: float, goal_yaw: float) -> np.ndarray:
+    """Heading along an (N, 2) polyline: each point's yaw is that of the segment leaving it."""
+    seg = np.diff(xy, axis=0)
+    if not len(seg):
+        return np.array([goal_yaw])
+    yaw = np.arctan2(seg[:, 1], seg[:, 0])
+    return np.append(yaw, yaw[-1])
+
+
+def resample(xy: np.ndarray, spacing_m: float) -> np.ndarray:
+    """(M, 2) polyline -> (N, 2) points every <= spacing_m along it, ends kept."""
+    out = [xy[:1]]
+    for a, b in zip(xy[:-1], xy[1:]):
         n = max(1, int(math.ceil(np.linalg.norm(b - a) / spacing_m)))
         t = np.arange(1, n + 1)[:, None] / n
         out.append(a + t * (b - a))
-    xy = np.vstack(out)
-    seg = np.diff(xy, axis=0)
-    yaw = np.arctan2(seg[:, 1], seg[:, 0]) if len(seg) else np.zeros(0)
-    yaw = np.append(yaw, goal_yaw)
-    return np.column_stack((xy, yaw))
+    return np.vstack(out)
+
+
+def turn_poses(x: float, y: float, yaw0: float, yaw1: float, step_rad: float = 0.1) -> np.ndarray:
+    """Poses of a turn on the spot at (x, y) from yaw0 to yaw1 the short way."""
+    d = float(wrap_angle(yaw1 - yaw0))
+    n = max(1, int(math.ceil(abs(d) / step_rad)))
+    yaw = yaw0 + d * np.arange(n + 1) / n
+    return np.column_stack((np.full(n + 1, x), np.full(n + 1, y), yaw))
 
 
 class PlannerCore:
-    def __init__(self, params: PlannerParams, robot: RobotParams, mapper: MapperParams, seed: int):
+    def __init__(self, params: PlannerParams, robot: RobotParams, seed: int):
         from ompl import util as ou
 
+        global _SEEDED
         ou.setLogLevel(ou.LogLevel.LOG_WARN)
-        ou.RNG.setSeed(max(1, seed))  # OMPL's sampler: the same seed gives the same plans
-        self.params = params
-        self.threshold = costmap_threshold(robot.circumscribed_radius_m + params.clearance_m,
-                                           robot.inscribed_radius_m, mapper.cost_scaling)
+        if not _SEEDED:  # OMPL's sampler: the same seed gives the same plans (settable once)
+            ou.RNG.setSeed(max(1, seed))
+            _SEEDED = True
+        self.params, self.robot = params, robot
         self.path: np.ndarray | None = None
         self.goal: tuple[float, float, float] | None = None
         self.plans = 0
         self.failures = 0
 
-    def blocked(self, cost: np.ndarray, grid: GridSpec, xy: np.ndarray) -> np.ndarray:
-        cells = grid.to_cell(xy)
-        inside = grid.inside(cells[:, 0], cells[:, 1])
-        c = np.full(len(xy), 127, dtype=np.int16)
-        c[inside] = cost[cells[inside, 1], cells[inside, 0]]
-        return (c >= self.threshold) & (c != UNKNOWN)
+    def footprint(self, cost: np.ndarray, grid: GridSpec) -> GridFootprint:
+        return GridFootprint(distance_field(cost, grid.resolution_m), grid, self.robot.length_m,
+                             self.robot.width_m)
 
     def update(self, cost: np.ndarray, grid: GridSpec, pose: tuple[float, float, float],
                goal: tuple[float, float, float]) -> PlanResult:
+        """One plan tick: cost (H, W) int8 costmap, pose and goal (x, y, yaw)."""
+        fp = self.footprint(cost, grid)
         reason = ""
         if self.path is None:
             reason = "no plan"
         elif goal != self.goal:
             reason = "new goal"
         else:
-            rest = self._remaining(pose)
-            if point_to_polyline_distance(np.array([pose[:2]]), self.path[:, :2])[0] > REPLAN_OFF_PLAN_M:
+            i = int(np.argmin(np.linalg.norm(self.path[:, :2] - np.asarray(pose[:2]), axis=1)))
+            if point_to_polyline_distance(np.array([pose[:2]]), self.path[:, :2])[0] > self.params.replan_off_plan_m:
                 reason = "off the plan"
-            elif self.blocked(cost, grid, rest[:, :2]).any():
-                reason = "plan blocked"
+            else:
+                rest = self.path[i:, :3]
+                far = np.linalg.norm(rest[:, :2] - rest[-1, :2], axis=1) > END_RELAX_M
+                if (fp.clearances(rest[far]) < self.params.blocked_clearance_m).any():
+                    reason = "plan blocked"
         if not reason:
             return PlanResult(self.path, "ok")
-        path = plan_path(cost, grid, pose, goal, self.threshold, self.params)
+        path, info = plan_path(fp, pose, goal, self.params)
         self.plans += 1
         if path is None:
             self.failures += 1
-            return PlanResult(self.path, "failed", reason)
+            return PlanResult(self.path, "failed", reason, info)
         self.path, self.goal = path, goal
-        return PlanResult(path, "replanned", reason)
-
-    def _remaining(self, pose) -> np.ndarray:
-        d = np.linalg.norm(self.path[:, :2] - np.asarray(pose[:2]), axis=1)
-        return self.path[int(np.argmin(d)):]
+        return PlanResult(path, "replanned", reason, info)
 
 
-def plan_path(cost: np.ndarray, grid: GridSpec, start, goal, threshold: int,
-              params: PlannerParams) -> np.ndarray | None:
-    """One OMPL query over the costmap in R^2; (N, 3) poses or None. OMPL objects stay local."""
+def plan_path(fp: GridFootprint, start, goal, params: PlannerParams) -> tuple[np.ndarray | None, dict]:
+    """Preferred clearance first, then the minimum: (N, 4) poses with clearance, or None; info."""
+    info: dict = {"checks": 0}
+    for need in (params.preferred_clearance_m, params.clearance_m):
+        if params.planner == "astar":
+            xy = astar(fp, start, goal, need)
+            path = None if xy is None else drivable(fp, xy, start, goal, params, need)
+        else:
+            path = ompl_plan(fp, start, goal, params, need, info)
+        if path is not None:
+            info["clearance_asked_m"] = need
+            return path, info
+    return None, info
+
+
+def _end_need(fp: GridFootprint, pose, need: float) -> float:
+    """What a state near this end must keep: `need`, or less when the end itself has less."""
+    return need if fp.clearance(*pose) >= need else END_MIN_CLEARANCE_M
+
+
+def drivable(fp: GridFootprint, xy: np.ndarray, start, goal, params: PlannerParams,
+             need: float) -> np.ndarray | None:
+    """An x-y curve as the robot drives it (heading along the curve, turns on the spot at start and
+    end), checked with the footprint; (N, 4) with clearance, or None where it is not drivable."""
+    xy = resample(xy, params.waypoint_spacing_m)
+    yaw = tangent_yaws(xy, start[2], goal[2])
+    poses = np.column_stack((xy, yaw))
+    checks = np.vstack((turn_poses(xy[0, 0], xy[0, 1], start[2], yaw[0]), poses,
+                        turn_poses(xy[-1, 0], xy[-1, 1], yaw[-1], goal[2])))
+    clear = fp.clearances(checks)
+    d0 = np.linalg.norm(checks[:, :2] - np.asarray(start[:2]), axis=1)
+    d1 = np.linalg.norm(checks[:, :2] - np.asarray(goal[:2]), axis=1)
+    required = np.full(len(checks), need)
+    required[d0 < END_RELAX_M] = _end_need(fp, start, need)
+    required[d1 < END_RELAX_M] = np.minimum(required[d1 < END_RELAX_M], _end_need(fp, goal, need))
+    if (clear < required - 1e-9).any():
+        return None
+    poses[-1, 2] = goal[2]
+    return np.column_stack((poses, fp.clearances(poses)))
+
+
+def ompl_plan(fp: GridFootprint, start, goal, params: PlannerParams, need: float,
+              info: dict) -> np.ndarray | None:
+    """One OMPL query; OMPL objects stay local to this function (nanobind leaks otherwise)."""
     from ompl import base as ob
     from ompl import geometric as og
 
-    space = ob.RealVectorStateSpace(2)
+    model = params.motion_model
+    if model == "se2":
+        space = ob.SE2StateSpace()
+    elif model == "reeds_shepp":
+        space = ob.ReedsSheppStateSpace(params.turning_radius_m)
+    else:
+        space = ob.DubinsStateSpace(params.turning_radius_m)
+    grid = fp.grid
     bounds = ob.RealVectorBounds(2)
-    lo, hi = grid.origin_xy, (grid.origin_xy[0] + grid.width * grid.resolution_m,
-                              grid.origin_xy[1] + grid.height * grid.resolution_m)
-    bounds.setLow(0, lo[0])
-    bounds.setLow(1, lo[1])
-    bounds.setHigh(0, hi[0])
-    bounds.setHigh(1, hi[1])
+    bounds.setLow(0, grid.origin_xy[0])
+    bounds.setLow(1, grid.origin_xy[1])
+    bounds.setHigh(0, grid.origin_xy[0] + grid.width * grid.resolution_m)
+    bounds.setHigh(1, grid.origin_xy[1] + grid.height * grid.resolution_m)
     space.setBounds(bounds)
     setup = og.SimpleSetup(space)
-    res, ox, oy, w, h = grid.resolution_m, grid.origin_xy[0], grid.origin_xy[1], grid.width, grid.height
     sx, sy, gx, gy = float(start[0]), float(start[1]), float(goal[0]), float(goal[1])
-    relax2 = START_RELAX_M**2
+    need_s, need_g = _end_need(fp, start, need), _end_need(fp, goal, need)
+    relax2 = END_RELAX_M**2
+    checks = [0]
+    clearance = fp.clearance
 
     def valid(s) -> bool:
-        x, y = s[0], s[1]
-        col, row = int((x - ox) / res), int((y - oy) / res)
-        if not (0 <= col < w and 0 <= row < h):
-            return False
-        c = int(cost[row, col])
-        if c == UNKNOWN or c < threshold:
+        checks[0] += 1
+        x, y = s.getX(), s.getY()
+        c = clearance(x, y, s.getYaw())
+        if c >= need:
             return True
-        near_end = (x - sx) ** 2 + (y - sy) ** 2 < relax2 or (x - gx) ** 2 + (y - gy) ** 2 < relax2
-        return bool(near_end and c < INSCRIBED)
+        if (x - sx) ** 2 + (y - sy) ** 2 < relax2 and c >= need_s:
+            return True
+        return bool((x - gx) ** 2 + (y - gy) ** 2 < relax2 and c >= need_g)
 
     setup.setStateValidityChecker(valid)
     si = setup.getSpaceInformation()
-    si.setStateValidityCheckingResolution(max(0.002, 0.5 * res / max(hi[0] - lo[0], hi[1] - lo[1])))
+    extent = max(grid.width, grid.height) * grid.resolution_m
+    si.setStateValidityCheckingResolution(grid.resolution_m / extent)  # one cell per check
     a, b = space.allocState(), space.allocState()
-    a[0], a[1], b[0], b[1] = sx, sy, gx, gy
+    a.setXY(sx, sy)
+    a.setYaw(_ompl_yaw(start[2]))
+    b.setXY(gx, gy)
+    b.setYaw(_ompl_yaw(goal[2]))
     setup.setStartAndGoalStates(a, b, 0.05)
-    planner = {"rrtconnect": og.RRTConnect, "rrtstar": og.RRTstar, "bitstar": og.BITstar}[params.planner]
-    setup.setPlanner(planner(si))
-    if params.planner != "rrtconnect":
-        setup.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+    planner = {"rrtconnect": og.RRTConnect, "rrtstar": og.RRTstar, "informedrrtstar": og.InformedRRTstar,
+               "bitstar": og.BITstar}[params.planner](si)
+    setup.setPlanner(planner)
     out = None
     if valid(a) and valid(b):
-        status = setup.solve(params.solve_time_s)
+        if params.planner == "rrtconnect":
+            ptc = ob.timedPlannerTerminationCondition(params.solve_time_s)
+        else:
+            setup.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+            budget = checks[0] + params.check_budget
+            ptc = ob.plannerOrTerminationCondition(
+                ob.PlannerTerminationCondition(lambda: checks[0] >= budget),
+                ob.timedPlannerTerminationCondition(params.solve_time_s))
+        status = setup.solve(ptc)
+        info["solve_checks"] = checks[0]
         if str(status) == "Exact solution":
             path = setup.getSolutionPath()
             if params.simplify:
-                og.PathSimplifier(si).simplifyMax(path)
-            pts = np.array([[path.getState(i)[0], path.getState(i)[1]] for i in range(path.getStateCount())])
-            out = densify(pts, params.waypoint_spacing_m, goal[2])
-    setup.setStateValidityChecker(lambda s: True)  # drop the closure's captures (nanobind leaks)
-    return out
+                simplifier = og.PathSimplifier(si)
+                simplifier.reduceVertices(path)
+                info["reduce_checks"] = checks[0]
+                if model == "se2":
+                    simplifier.smoothBSpline(path, 3)
+            n = max(2, int(math.ceil(path.length() / params.waypoint_spacing_m * 2)))
+            path.interpolate(n)
+            states = np.array([[path.getState(i).getX(), path.getState(i).getY(), path.getState(i).getYaw()]
+                               for i in range(path.getStateCount())])
+            out = states
+        setup.setStateValidityChecker(lambda s: True)  # drop the closure's captures (nanobind leaks)
+    info["checks"] += checks[0]
+    if out is None:
+        return None
+    if model == "se2":
+        return drivable(fp, out[:, :2], start, goal, params, need)
+    out[-1, 2] = goal[2]
+    return np.column_stack((out, fp.clearances(out)))
+
+
+def _ompl_yaw(yaw: float) -> float:
+    """OMPL's SE2 bounds are [-pi, pi): a goal at exactly pi would be out of bounds."""
+    return (float(yaw) + math.pi) % (2 * math.pi) - math.pi
+
+
+SQRT2 = math.sqrt(2.0)
+_MOVES = [(1, 0, 1.0), (-1, 0, 1.0), (0, 1, 1.0), (0, -1, 1.0),
+          (1, 1, SQRT2), (1, -1, SQRT2), (-1, 1, SQRT2), (-1, -1, SQRT2)]
+
+
+def astar(fp: GridFootprint, start, goal, need: float) -> np.ndarray | None:
+    """8-connected grid A* (the study's baseline): a cell is free when the circumscribed circle
+    keeps `need`; step cost = length x (1 + 2 x shortfall from 2 x need, in units of need), which
+    prefers clearance the way a costmap cost does. (M, 2) cell centres [m] or None."""
+    grid = fp.grid
+    r_circ = abs(fp.centres[-1]) + fp.radius
+    clear = fp.dist - r_circ
+    free = clear >= need
+    s = tuple(int(v) for v in grid.to_cell(np.array([start[:2]]))[0])
+    g = tuple(int(v) for v in grid.to_cell(np.array([goal[:2]]))[0])
+    near = np.zeros_like(free)
+    for c, r in (s, g):  # the ends may sit closer to obstacles: a disc around each is opened
+        rr = int(END_RELAX_M / grid.resolution_m)
+        r0, r1, c0, c1 = max(0, r - rr), min(grid.height, r + rr + 1), max(0, c - rr), min(grid.width, c + rr + 1)
+        near[r0:r1, c0:c1] = True
+    free |= near & (fp.dist > fp.radius)
+    if not (grid.inside(np.array([s[0], g[0]]), np.array([s[1], g[1]])).all() and free[s[1], s[0]]
+            and free[g[1], g[0]]):
+        return None
+    penalty = (1.0 + 2.0 * np.clip((2 * need - clear) / max(need, 1e-3), 0.0, 2.0)).tolist()
+    free_l = free.tolist()
+    h, w = grid.height, grid.width
+    best = {s: 0.0}
+    parent = {s: s}
+    heap = [(0.0, 0.0, s)]
+    while heap:
+        _, gcost, cur = heapq.heappop(heap)
+        if cur == g:
+            break
+        if gcost > best[cur]:
+            continue
+        cx, cy = cur
+        for dx, dy, step in _MOVES:
+            nx, ny = cx + dx, cy + dy
+            if not (0 <= nx < w and 0 <= ny < h) or not free_l[ny][nx]:
+                continue
+            ng = gcost + step * penalty[ny][nx]
+            if ng < best.get((nx, ny), math.inf):
+                best[(nx, ny)] = ng
+                parent[(nx, ny)] = cur
+                heapq.heappush(heap, (ng + math.hypot(g[0] - nx, g[1] - ny), ng, (nx, ny)))
+    if g not in parent:
+        return None
+    cells = [g]
+    while cells[-1] != s:
+        cells.append(parent[cells[-1]])
+    cells.reverse()
+    c = np.array(cells)
+    xy = grid.cell_center(c[:, 0], c[:, 1])
+    xy[0], xy[-1] = start[:2], goal[:2]
+    return xy
 
 
 # ---- shell --------------------------------------------------------------------------------------
@@ -157,31 +328,45 @@ class Shell:
     def __init__(self, ctx):
         sc = ctx.scenario
         self.ctx = ctx
-        self.core = PlannerCore(sc.planner, sc.robot, sc.mapper, sc.seed)
+        self.goals = GoalSequence.of(ctx.scenario)
+        self.core = PlannerCore(sc.planner, sc.robot, sc.seed)
         self.estimate = f"estimate/{ctx.args.drive_with}"
+        ctx.stats.update(planning_time_s=[], plan_checks=[], replan_reasons={}, failures=0,
+                         planner=sc.planner.planner, motion_model=sc.planner.motion_model)
 
     def on_tick(self, tick: int, inputs: dict):
+        import time
+
         from common import messages
         from common.clock import tick_to_ns
         from common.errors import MessageRejected
 
         try:
             pose = tuple(messages.odometry_state(inputs[self.estimate])[:3])
-            goal = tuple(messages.pose_xyyaw(inputs["goal_pose"].pose))
+            goal = self.goals.update(tick, pose)
             cost = messages.grid_array(inputs["costmap"])
         except MessageRejected as exc:
             self.ctx.drops.drop("inputs", str(exc))
             return []
+        t0 = time.perf_counter()
         result = self.core.update(cost, GridSpec.of_message(inputs["costmap"]), pose, goal)
         if result.status != "ok":
-            line = f"{result.status}: {result.reason}"
-            (self.ctx.log.warning if result.status == "failed" else self.ctx.log.info)(line)
-            self.ctx.rerun.text("logs/planner", line, "WARN" if result.status == "failed" else "INFO")
-            if result.path is not None and result.status == "replanned":
+            stats = self.ctx.stats
+            stats["planning_time_s"].append(time.perf_counter() - t0)
+            stats["plan_checks"].append(result.info.get("checks", 0))
+            stats["replan_reasons"][result.reason] = stats["replan_reasons"].get(result.reason, 0) + 1
+            line = f"{result.status}: {result.reason} ({1e3 * stats['planning_time_s'][-1]:.0f} ms)"
+            failed = result.status == "failed"
+            stats["failures"] += int(failed)
+            (self.ctx.log.warning if failed else self.ctx.log.info)(line)
+            self.ctx.rerun.text("logs/planner", line, "WARN" if failed else "INFO")
+            self.ctx.rerun.scalars("metrics/planning_time_s", [stats["planning_time_s"][-1]])
+            if result.path is not None and not failed:
                 xyz = np.column_stack((result.path[:, :2], np.full(len(result.path), 0.02)))
                 self.ctx.rerun.path("world/plan", xyz)
-        path = result.path if result.path is not None else np.zeros((0, 3))
-        return [("plan", messages.path(tick_to_ns(tick), path))]
+                self.ctx.rerun.scalars("metrics/plan_min_clearance_m", [float(result.path[:, 3].min())])
+        path = result.path if result.path is not None else np.zeros((0, 4))
+        return [("plan", messages.path_with_z(tick_to_ns(tick), path))]
 
 
 def main(argv=None) -> int:

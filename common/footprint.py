@@ -1,0 +1,194 @@
+"""The robot's floor footprint (a rectangle rotated with yaw) against grids, scans and solid boxes.
+
+Shared by the planner (state validity, clearance along the plan), the controller (collision guard
+on the scan) and the report (ground-truth clearance). Frames: base_link at the rectangle's centre,
+x forward; poses are (x [m], y [m], yaw [rad]) in the world frame.
+
+Grid checks cover the rectangle with `N_CIRCLES` equal discs along its length and look each disc's
+centre up in a distance field (metres from the nearest lethal cell): one array lookup per disc, so
+OMPL's validity checker stays cheap. The discs stick out beyond the long sides by
+`cover_excess_m()` (about 0.03 m); that is counted as extra margin, never subtracted.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.ndimage import distance_transform_edt
+
+from common.grid import LETHAL, GridSpec
+
+N_CIRCLES = 3
+
+
+def disc_cover(length_m: float, width_m: float, n: int = N_CIRCLES) -> tuple[np.ndarray, float]:
+    """(n,) disc centres along base_link x [m] and their common radius [m] covering the rectangle."""
+    seg = length_m / n
+    centres = -length_m / 2 + seg * (np.arange(n) + 0.5)
+    return centres, math.hypot(seg / 2, width_m / 2)
+
+
+def distance_field(cost: np.ndarray, resolution_m: float) -> np.ndarray:
+    """(H, W) float [m]: distance from each cell centre to the nearest lethal cell's nearest edge.
+
+    The exact transform measures centre to centre; half a cell diagonal is taken off so that an
+    obstacle anywhere inside a lethal cell is never closer than the value says.
+    """
+    lethal = cost == LETHAL
+    if not lethal.any():
+        return np.full(cost.shape, 1e3)
+    d = distance_transform_edt(~lethal, sampling=resolution_m) - resolution_m * math.sqrt(0.5)
+    return np.maximum(d, 0.0)
+
+
+class GridFootprint:
+    """Footprint clearance over one distance field; `clearance(x, y, yaw)` is the hot call."""
+
+    def __init__(self, dist: np.ndarray, grid: GridSpec, length_m: float, width_m: float):
+        self.dist, self.grid = dist, grid
+        self.centres, self.radius = disc_cover(length_m, width_m)
+        self._centres = [float(u) for u in self.centres]
+        self._rows = dist.tolist()  # Python lists: ~3x faster per lookup than numpy scalars
+        self._ox, self._oy = grid.origin_xy
+        self._inv = 1.0 / grid.resolution_m
+        self._w, self._h = grid.width, grid.height
+
+    def clearance(self, x: float, y: float, yaw: float) -> float:
+        """[m] from the footprint (disc cover) to the nearest lethal cell; -1 off the grid."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        x, y = (x - self._ox) * self._inv, (y - self._oy) * self._inv
+        c, s = c * self._inv, s * self._inv
+        rows, w, h = self._rows, self._w, self._h
+        best = 1e9
+        for u in self._centres:
+            col, row = int(x + c * u), int(y + s * u)
+            if not (0 <= col < w and 0 <= row < h):
+                return -1.0
+            d = rows[row][col]
+            if d < best:
+                best = d
+        return best - self.radius
+
+    def clearance_any_heading(self, x: float, y: float) -> float:
+        """[m] from the circumscribed circle to the nearest lethal cell (a turn on the spot is safe)."""
+        col = int((x - self._ox) * self._inv)
+        row = int((y - self._oy) * self._inv)
+        if not (0 <= col < self._w and 0 <= row < self._h):
+            return -1.0
+        return self._rows[row][col] - (abs(self.centres[-1]) + self.radius)
+
+    def clearances(self, poses: np.ndarray) -> np.ndarray:
+        """(N,) clearance [m] of (N, 3) poses (vectorised `clearance`)."""
+        poses = np.atleast_2d(poses)
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        out = np.full(len(poses), np.inf)
+        for u in self.centres:
+            cells = self.grid.to_cell(np.column_stack((poses[:, 0] + c * u, poses[:, 1] + s * u)))
+            inside = self.grid.inside(cells[:, 0], cells[:, 1])
+            d = np.full(len(poses), -1.0 + self.radius)
+            d[inside] = self.dist[cells[inside, 1], cells[inside, 0]]
+            out = np.minimum(out, d)
+        return out - self.radius
+
+
+def rectangle_corners(pose, length_m: float, width_m: float) -> np.ndarray:
+    """(4, 2) world corners of the footprint at pose (x, y, yaw)."""
+    x, y, yaw = pose
+    c, s = math.cos(yaw), math.sin(yaw)
+    hl, hw = length_m / 2, width_m / 2
+    local = np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
+    return local @ np.array([[c, s], [-s, c]]) + (x, y)
+
+
+def points_in_rectangle(pts_base: np.ndarray, length_m: float, width_m: float, margin_m: float) -> np.ndarray:
+    """(N,) bool: base-frame points (N, 2) inside the footprint grown by margin_m on every side."""
+    return ((np.abs(pts_base[:, 0]) <= length_m / 2 + margin_m)
+            & (np.abs(pts_base[:, 1]) <= width_m / 2 + margin_m))
+
+
+def _segments_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of points p (..., 2) to segments a-b (..., 2), broadcast."""
+    ab = b - a
+    t = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0.0, 1.0)
+    return np.linalg.norm(a + t[..., None] * ab - p, axis=-1)
+
+
+def _inside_convex(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """p (N, 2) inside the convex polygon poly (M, 2, counter-clockwise or clockwise)."""
+    a, b = poly, np.roll(poly, -1, axis=0)
+    e = b - a
+    rel = p[:, None, :] - a[None]
+    cross = e[None, :, 0] * rel[..., 1] - e[None, :, 1] * rel[..., 0]
+    return np.all(cross >= 0, axis=1) | np.all(cross <= 0, axis=1)
+
+
+def footprint_clearance_to_boxes(poses: np.ndarray, length_m: float, width_m: float,
+                                 boxes: list[np.ndarray]) -> np.ndarray:
+    """(N,) exact distance [m] from the footprint at each pose to the nearest box (4x2 corners);
+    0 where they touch or overlap. Convex polygons: the distance is a vertex-to-edge distance."""
+    poses = np.atleast_2d(poses)
+    n = len(poses)
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    hl, hw = length_m / 2, width_m / 2
+    local = np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
+    robot = np.empty((n, 4, 2))
+    robot[..., 0] = poses[:, 0, None] + c[:, None] * local[:, 0] - s[:, None] * local[:, 1]
+    robot[..., 1] = poses[:, 1, None] + s[:, None] * local[:, 0] + c[:, None] * local[:, 1]
+    out = np.full(n, np.inf)
+    for box in boxes:
+        ba, bb = box, np.roll(box, -1, axis=0)
+        ra, rb = robot, np.roll(robot, -1, axis=1)
+        # robot corners (n, 4) against box edges (4)
+        d1 = _segments_distance(robot[:, :, None, :], ba[None, None], bb[None, None]).min(axis=(1, 2))
+        # box corners (4) against robot edges (n, 4)
+        d2 = _segments_distance(box[None, :, None, :], ra[:, None], rb[:, None]).min(axis=(1, 2))
+        d = np.minimum(d1, d2)
+        overlap = _inside_convex(robot.reshape(-1, 2), box).reshape(n, 4).any(axis=1)
+        overlap |= _box_corner_in_robot(box, poses, hl, hw)
+        d[overlap] = 0.0
+        out = np.minimum(out, d)
+    return out
+
+
+def _box_corner_in_robot(box: np.ndarray, poses: np.ndarray, hl: float, hw: float) -> np.ndarray:
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    dx = box[None, :, 0] - poses[:, 0, None]
+    dy = box[None, :, 1] - poses[:, 1, None]
+    u = c[:, None] * dx + s[:, None] * dy
+    v = -s[:, None] * dx + c[:, None] * dy
+    return ((np.abs(u) <= hl) & (np.abs(v) <= hw)).any(axis=1)
+
+
+def ground_truth_clearance(scenario, poses: np.ndarray) -> np.ndarray:
+    """(N,) distance [m] from the robot's footprint at each ground-truth pose (N, 3) to the nearest
+    solid of the scenario's world (common/world.solids) that reaches the robot's height band."""
+    from common.world import solids
+
+    r = scenario.robot
+    boxes = []
+    for sol in solids(scenario):
+        lo, hi = sol.z_range
+        if hi < 0.0 or lo > r.height_m:
+            continue
+        boxes.append(rectangle_corners((sol.center[0], sol.center[1], sol.yaw), 2 * sol.half[0], 2 * sol.half[1]))
+    if not len(poses) or not boxes:
+        return np.full(len(poses), np.inf)
+    return footprint_clearance_to_boxes(poses, r.length_m, r.width_m, boxes)
+
+
+def navigation_figures(scenario, gt_poses: np.ndarray, planner_stats: dict) -> dict:
+    """Summary figures of issue 6: ground-truth footprint clearance, planning time, replans."""
+    clear = ground_truth_clearance(scenario, gt_poses)
+    times = np.asarray(planner_stats.get("planning_time_s", []), dtype=float)
+    return {
+        "min_clearance_m": float(clear.min()) if len(clear) else None,
+        "clearance_p5_m": float(np.percentile(clear, 5)) if len(clear) else None,
+        "planner": planner_stats.get("planner"),
+        "motion_model": planner_stats.get("motion_model"),
+        "planning_queries": int(len(times)),
+        "planning_time_p50_s": float(np.median(times)) if len(times) else None,
+        "planning_time_max_s": float(times.max()) if len(times) else None,
+        "planning_failures": planner_stats.get("failures"),
+        "replan_reasons": planner_stats.get("replan_reasons", {}),
+    }
