@@ -103,5 +103,7 @@ def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: f
     for f in sorted(out.glob("*.stats.json")):
         stats[f.name.removesuffix(".stats.json")] = json.loads(f.read_text())
     summary["process_stats"] = stats
+    from common.footprint import navigation_figures  # clearance, planning time, replans (issue 6)
+    summary["navigation"] = navigation_figures(scenario, gt[drive, :3], stats.get("planner", {}))
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary

@@ -140,22 +140,44 @@ class MapperParams:
 
 @dataclass(frozen=True)
 class PlannerParams:
-    planner: str = "rrtconnect"  # rrtconnect | rrtstar | bitstar
-    solve_time_s: float = 0.5
-    clearance_m: float = 0.05  # [m] kept free beyond the robot's circumscribed radius
-    simplify: bool = True
-    waypoint_spacing_m: float = 0.2
+    """OMPL (or grid A*) over the costmap with the rotated rectangular footprint."""
+
+    PLANNERS = ("rrtconnect", "rrtstar", "informedrrtstar", "bitstar", "astar")
+    MOTION_MODELS = ("se2", "reeds_shepp", "dubins")
+
+    planner: str = "rrtconnect"  # one of PLANNERS; astar is the study's grid baseline
+    motion_model: str = "se2"  # se2: turns on the spot (Nova Carter); reeds_shepp, dubins: turning radius
+    turning_radius_m: float = 0.8  # [m] reeds_shepp and dubins only
+    clearance_m: float = 0.15  # [m] the footprint never plans closer than this to a lethal cell
+    preferred_clearance_m: float = 0.35  # [m] tried first; clearance_m only where no such path exists
+    blocked_clearance_m: float = 0.05  # [m] the rest of the plan closer than this on a new costmap: replan
+    replan_off_plan_m: float = 0.3  # [m] the estimate this far from the plan: replan
+    check_budget: int = 20000  # validity checks an optimising planner may spend (deterministic stop)
+    solve_time_s: float = 1.0  # [s] wall-clock cap on one query (only a safety net; see planner.py)
+    simplify: bool = True  # shortcut and B-spline smoothing after the planner
+    waypoint_spacing_m: float = 0.1
 
 
 @dataclass(frozen=True)
 class ControllerParams:
+    """Regulated pure pursuit (Nav2's RPP) with a collision guard on the scan (and 3D points)."""
+
     cruise_speed_mps: float = 0.8
-    lookahead_m: float = 0.6
-    lookahead_time_s: float = 0.5  # lookahead grows with speed: lookahead_m + v * lookahead_time_s
-    rotate_in_place_rad: float = 0.6  # heading error above which the robot turns on the spot
+    lookahead_m: float = 0.35  # [m] shortest lookahead; it grows with speed up to max_lookahead_m
+    lookahead_time_s: float = 0.6  # [s] lookahead = clip(|v| * lookahead_time_s, lookahead_m, max_lookahead_m)
+    max_lookahead_m: float = 0.8
+    rotate_in_place_rad: float = 0.6  # heading error to the carrot above which the robot turns on the spot
+    regulated_min_radius_m: float = 0.9  # [m] curves tighter than this are driven proportionally slower
+    min_regulated_speed_mps: float = 0.15  # floor of curvature and proximity regulation
+    proximity_clearance_m: float = 0.30  # [m] plan clearance below which speed scales down with it
+    approach_distance_m: float = 0.6  # [m] to the goal (or a cusp), speed scales down with distance
+    min_approach_speed_mps: float = 0.04
     goal_tolerance_m: float = 0.05
     goal_yaw_tolerance_rad: float = 0.05
     heading_gain: float = 2.5
+    guard_margin_m: float = 0.05  # [m] the collision guard's footprint grows by this on every side
+    guard_stop_gap_m: float = 0.10  # [m] the guard stops this far short of the first return on the arc
+    guard_horizon_m: float = 2.0  # [m] of commanded arc the guard looks along
 
 
 @dataclass(frozen=True)
@@ -238,9 +260,29 @@ def validate(s: Scenario, where: str) -> None:
         raise ConfigError(f"{where}: time_limit_s: expected a positive number, got {s.time_limit_s}")
     if s.ekf.odom_mode not in ("velocity", "pose"):
         raise ConfigError(f"{where}: ekf.odom_mode: expected velocity or pose, got {s.ekf.odom_mode!r}")
-    if s.planner.planner not in ("rrtconnect", "rrtstar", "bitstar"):
-        raise ConfigError(f"{where}: planner.planner: expected rrtconnect, rrtstar or bitstar, "
+    if s.planner.planner not in PlannerParams.PLANNERS:
+        raise ConfigError(f"{where}: planner.planner: expected {', '.join(PlannerParams.PLANNERS)}, "
                           f"got {s.planner.planner!r}")
+    if s.planner.motion_model not in PlannerParams.MOTION_MODELS:
+        raise ConfigError(f"{where}: planner.motion_model: expected "
+                          f"{', '.join(PlannerParams.MOTION_MODELS)}, got {s.planner.motion_model!r}")
+    if s.noise.odom_from not in ("encoders", "ground_truth"):
+        raise ConfigError(f"{where}: noise.odom_from: expected encoders or ground_truth, got {s.noise.odom_from!r}")
+    if not 0.0 <= s.noise.lidar_dropout_prob < 1.0:
+        raise ConfigError(f"{where}: noise.lidar_dropout_prob: expected 0 <= p < 1, got {s.noise.lidar_dropout_prob}")
+    negative = [k for k in ("encoder_counts_per_rev", "encoder_sigma_rad", "slip_turn_sigma", "odom_xy_sigma_m",
+                            "odom_yaw_sigma_rad", "odom_v_sigma_mps", "odom_w_sigma_radps", "gyro_sigma_radps",
+                            "gyro_bias_walk_radps_sqrt_s", "accel_sigma_mps2", "accel_bias_walk_mps2_sqrt_s",
+                            "lidar_range_sigma_m") if getattr(s.noise, k) < 0]
+    if negative:
+        raise ConfigError(f"{where}: noise.{negative[0]}: expected a number >= 0, got {getattr(s.noise, negative[0])}")
+    l3 = s.sensors.lidar3d
+    if l3 is not None and (l3.rings < 1 or l3.horizontal_samples < 1 or l3.vertical_fov_deg[0] > l3.vertical_fov_deg[1]):
+        raise ConfigError(f"{where}: sensors.lidar3d: expected rings >= 1, horizontal_samples >= 1 and "
+                          f"vertical_fov_deg [low, high], got {l3.rings}, {l3.horizontal_samples}, {l3.vertical_fov_deg}")
+    cam = s.sensors.camera
+    if cam is not None and not (16 <= cam.width <= 640 and 16 <= cam.height <= 480):
+        raise ConfigError(f"{where}: sensors.camera: expected 16..640 x 16..480 pixels, got {cam.width} x {cam.height}")
     footprints = obstacle_footprints(s)
     margin = s.robot.inscribed_radius_m
     named = [("start", s.start)] + [(f"goals[{i}].pose", g.pose) for i, g in enumerate(s.goals)]

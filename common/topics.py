@@ -103,8 +103,9 @@ def inputs_of(process: str, drive_with: str = "ekf") -> list[Input]:
         "mapper": [Input("clock"), Input("scan"), Input(estimate)],
         "planner": [Input("clock"), Input("costmap", lag=lag), Input(estimate),
                     Input("goal_pose", latched=True)],
+        # scan: the controller's collision guard
         "controller": [Input("clock"), Input(estimate), Input("plan", lag=lag),
-                       Input("goal_pose", latched=True)],
+                       Input("goal_pose", latched=True), Input("scan")],
     }
     if process not in table:
         raise ConfigError(f"unknown process {process!r}; known: {', '.join(table)}")

@@ -32,6 +32,7 @@ from common.scenario import ControllerParams, RobotParams
 
 CUSP_REACHED_M = 0.08  # [m] at a cusp this close, the next (opposite-direction) piece starts
 GUARD_STEP_M = 0.05  # [m] arc-length step of the guard's sweep
+FLOOR_Z_M = 0.05  # [m] 3D returns below this are the floor, not obstacles
 
 
 # ---- core ---------------------------------------------------------------------------------------
@@ -245,7 +246,7 @@ class Shell:
         self.plan: np.ndarray | None = None
         self.announced = False
         self.mount = sc.sensors.lidar2d.mount_xyz_m[:2]
-        self.z_band = (sc.mapper.floor_clearance_m, sc.robot.height_m + 0.05)  # what the robot can hit
+        self.z_band = (FLOOR_Z_M, sc.robot.height_m + 0.05)  # 3D returns the robot can hit
         self.scan_pts = np.zeros((0, 2))
         ctx.stats.update(guard_ticks=0)
 
