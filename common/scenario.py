@@ -116,6 +116,7 @@ class EkfParams:
     # less than the gyro, and less the faster the robot turns
     odom_w_sigma_radps: float = 0.1  # [rad/s]
     odom_w_sigma_per_radps: float = 0.5  # yaw-rate error per unit yaw rate
+    odom_w_sigma_per_mps: float = 0.1  # [rad/m] per unit speed (unequal wheel radii); at rest it is exact
     gyro_sigma_radps: float = 0.01  # [rad/s]
     init_xy_sigma_m: float = 0.01  # the start pose is known
     init_yaw_sigma_rad: float = 0.005

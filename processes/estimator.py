@@ -78,7 +78,13 @@ class Ekf:
         self.x = np.asarray(x0, dtype=float).copy()
         self.P = np.asarray(P0, dtype=float).copy()
         self.gate_probability = gate_probability
+        self._gate: dict[int, float] = {}  # chi2 quantile by dof; scipy's ppf costs ~100 us a call
         self.last: Update | None = None
+
+    def gate(self, dof: int) -> float:
+        if dof not in self._gate:
+            self._gate[dof] = float(chi2.ppf(self.gate_probability, df=dof))
+        return self._gate[dof]
 
     def predict(self, f, F: np.ndarray, Q: np.ndarray) -> None:
         """x = f(x); P = F P F^T + Q (F evaluated at the prior, as the caller computed it)."""
@@ -94,7 +100,7 @@ class Ekf:
             y[row] = wrap_angle(y[row])
         S = H @ self.P @ H.T + R
         d2 = float(y @ np.linalg.solve(S, y))
-        if not d2 <= chi2.ppf(self.gate_probability, df=len(y)):  # NaN fails too
+        if not d2 <= self.gate(len(y)):  # NaN fails too
             self.last = Update(y, S, d2, False)
             return self.last
         K = np.linalg.solve(S, H @ self.P).T  # P H^T S^-1 (S and P symmetric)
@@ -155,11 +161,13 @@ class EstimatorCore:
         self.odom_only = self.start[:5].copy()
         self.started = False
 
-    def R_odom_rates(self, w_measured: float) -> np.ndarray:
-        """Odometry's (v, w) noise. Its yaw rate also errs in proportion to itself (scrub and slip
-        while turning), so sigma_w^2 = sigma_w0^2 + (k |w|)^2."""
+    def R_odom_rates(self, v_measured: float, w_measured: float) -> np.ndarray:
+        """Odometry's (v, w) noise. Its yaw rate errs in proportion to the yaw rate (scrub and slip
+        while turning) and to the speed (unequal wheel radii), and is exact at rest, where it pins
+        the gyro bias: sigma_w^2 = sigma_w0^2 + (k_w w)^2 + (k_v v)^2."""
         p = self.params
-        sw2 = p.odom_w_sigma_radps**2 + (p.odom_w_sigma_per_radps * w_measured) ** 2
+        sw2 = (p.odom_w_sigma_radps**2 + (p.odom_w_sigma_per_radps * w_measured) ** 2
+               + (p.odom_w_sigma_per_mps * v_measured) ** 2)
         return np.diag([p.odom_v_sigma_mps**2, sw2])
 
     def step(self, odom: np.ndarray | None, gyro_z: float | None,
@@ -182,7 +190,7 @@ class EstimatorCore:
             # pose is then moved over; moving the pose with the previous tick's rates would lag a tick.
             self.ekf.predict(lambda x: x, np.eye(N_STATE), self.Q_rates * DT_S)
             if odom is not None:
-                fused["odom"] = self._fuse("odom", odom[[V, W]], H_ODOM_RATES, self.R_odom_rates(odom[W]),
+                fused["odom"] = self._fuse("odom", odom[[V, W]], H_ODOM_RATES, self.R_odom_rates(odom[V], odom[W]),
                                            report)
             if gyro_z is not None:
                 fused["gyro"] = self._fuse("gyro", np.array([gyro_z]), H_GYRO, self.R_gyro, report)
