@@ -33,7 +33,7 @@ from common.errors import CodecError, MessageRejected, ZenavError
 from common.node import READY_PREFIX, RateLimitedLog, add_common_flags, mesh_barrier, parse_set, setup_logging
 from common.report import summarize
 from common.scenario import builtin_names, load
-from common.sinks import McapSink, RerunSink, blueprint
+from common.sinks import McapSink, NullMcap, NullRerun, RerunSink, blueprint
 from common.topics import PROCESSES, SUPERVISOR, TOPICS
 
 STOP_GRACE_S = 10.0  # [s] wall a process gets to finish its recording after SIGINT
@@ -51,6 +51,8 @@ def run_parser() -> argparse.ArgumentParser:
     add_common_flags(p)
     p.add_argument("--out", type=Path, default=None, help="run folder (default recordings/<run id>)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--no-record", action="store_true",
+                   help="no MCAP/Rerun output; the summary comes from what the supervisor heard")
     return p
 
 
@@ -115,8 +117,9 @@ def run(argv=None) -> int:
         print(f"zenav run: {exc}", file=sys.stderr)
         return 2
     rid = f"{run_id}-{os.getpid()}"
-    mcap = McapSink(out / "supervisor.mcap")
-    rerun = RerunSink(out / "supervisor.rrd", rid, blueprint=blueprint())
+    mcap = NullMcap() if args.no_record else McapSink(out / "supervisor.mcap")
+    rerun = NullRerun() if args.no_record else RerunSink(out / "supervisor.rrd", rid, blueprint=blueprint())
+    monitor = None
     stop = threading.Event()
     interrupted = threading.Event()
     procs: dict[str, subprocess.Popen] = {}
@@ -164,6 +167,8 @@ def run(argv=None) -> int:
         wall = time.monotonic() - wall0
         try:
             summary = summarize(out, scenario, args.drive_with, outcome, wall, rerun)
+            if args.no_record and monitor is not None:
+                summary = _from_monitor(summary, monitor, scenario, wall, out)
         finally:
             rerun.close()
             bus.close()
@@ -181,6 +186,8 @@ def _spawn(name: str, args, scenario_path: str, connect: str, out: Path, rid: st
         cmd += ["--seed", str(args.seed)]
     if args.realtime:
         cmd.append("--realtime")
+    if args.no_record:
+        cmd.append("--no-record")
     logf = open(out / f"{name}.log", "w")
     # its own process group: Ctrl-C on the terminal reaches the supervisor, which stops the rest
     return subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, start_new_session=True)
@@ -191,6 +198,23 @@ def _died_at_start(procs, log) -> bool:
     if dead:
         log.error("%s exited during start-up (see its .log in the run folder)", ", ".join(dead))
     return bool(dead)
+
+
+def _from_monitor(summary: dict, monitor: Monitor, scenario, wall: float, out: Path) -> dict:
+    """--no-record: no MCAPs to read back, so time, events and arrival come from what the supervisor heard."""
+    with monitor.lock:
+        events, gt = list(monitor.events), monitor.gt
+    sim_time = gt[0] / 1e9 if gt else 0.0
+    gx, gy, _ = scenario.goal_poses[-1]  # `arrived` is for the last goal
+    collisions = [e for e in events if e["kind"] == "collision"]
+    arrived = any(e["kind"] == "arrived" for e in events)
+    summary.update(recorded=False, sim_time_s=sim_time, realtime_factor=sim_time / wall if wall > 0 else 0.0,
+                   events=events, collisions=len(collisions),
+                   collided_with=sorted({e.get("body", "?") for e in collisions}),
+                   reached_goal=bool(arrived and gt is not None and
+                                     np.hypot(gt[1][0] - gx, gt[1][1] - gy) <= scenario.goal_reached_m))
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
 
 
 def _wait_ready(bus: Bus, stop, procs, log) -> bool:
