@@ -6,8 +6,9 @@ x forward; poses are (x [m], y [m], yaw [rad]) in the world frame.
 
 Grid checks cover the rectangle with `N_CIRCLES` equal discs along its length and look each disc's
 centre up in a distance field (metres from the nearest lethal cell): one array lookup per disc, so
-OMPL's validity checker stays cheap. The discs stick out beyond the long sides by
-`cover_excess_m()` (about 0.03 m); that is counted as extra margin, never subtracted.
+OMPL's validity checker stays cheap. The cover is conservative: the discs stick out about 0.03 m
+beyond the long sides and up to 0.16 m beyond the short ends (`cover_overhang_m`), and the field
+takes a cell diagonal off, so a grid clearance is a lower bound of the true one.
 """
 
 from __future__ import annotations
@@ -29,16 +30,23 @@ def disc_cover(length_m: float, width_m: float, n: int = N_CIRCLES) -> tuple[np.
     return centres, math.hypot(seg / 2, width_m / 2)
 
 
-def distance_field(cost: np.ndarray, resolution_m: float) -> np.ndarray:
-    """(H, W) float [m]: distance from each cell centre to the nearest lethal cell's nearest edge.
+def cover_overhang_m(length_m: float, width_m: float, n: int = N_CIRCLES) -> float:
+    """[m] how far the disc cover reaches beyond the rectangle at most (at the short ends)."""
+    centres, r = disc_cover(length_m, width_m, n)
+    return float(centres[-1] + r - length_m / 2)
 
-    The exact transform measures centre to centre; half a cell diagonal is taken off so that an
-    obstacle anywhere inside a lethal cell is never closer than the value says.
+
+def distance_field(cost: np.ndarray, resolution_m: float) -> np.ndarray:
+    """(H, W) float [m]: a lower bound of the distance from any point of each cell to the nearest
+    lethal cell's nearest point.
+
+    The exact transform measures centre to centre; a whole cell diagonal is taken off, half for the
+    obstacle being anywhere in its lethal cell, half for the query point being anywhere in its own.
     """
     lethal = cost == LETHAL
     if not lethal.any():
         return np.full(cost.shape, 1e3)
-    d = distance_transform_edt(~lethal, sampling=resolution_m) - resolution_m * math.sqrt(0.5)
+    d = distance_transform_edt(~lethal, sampling=resolution_m) - resolution_m * math.sqrt(2.0)
     return np.maximum(d, 0.0)
 
 

@@ -153,7 +153,7 @@ class PlannerParams:
     preferred_clearance_m: float = 0.35  # [m] tried first; clearance_m only where no such path exists
     blocked_clearance_m: float = 0.05  # [m] the rest of the plan closer than this on a new costmap: replan
     replan_off_plan_m: float = 0.3  # [m] the estimate this far from the plan: replan
-    check_budget: int = 20000  # validity checks an optimising planner may spend (deterministic stop)
+    check_budget: int = 20000  # validity checks one query may spend (deterministic stop; optimising planners use all)
     solve_time_s: float = 1.0  # [s] wall-clock cap on one query (only a safety net; see planner.py)
     simplify: bool = True  # shortcut and B-spline smoothing after the planner
     waypoint_spacing_m: float = 0.1

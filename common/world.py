@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.errors import ConfigError
 from models import MODELS_DIR
 
 FLOOR_GROUP = 0
@@ -166,4 +167,58 @@ def ground_truth_grid(scenario, resolution_m: float, z_range_m: tuple[float, flo
         dx, dy = gx - sol.center[0], gy - sol.center[1]
         u, v = c * dx + s * dy, -s * dx + c * dy
         grid |= (np.abs(u) <= sol.half[0]) & (np.abs(v) <= sol.half[1])
+    return grid
+
+
+def reachable_free(scenario, resolution_m: float = 0.05) -> np.ndarray:
+    """bool (H, W): cells where the robot's centre may be, i.e. farther than its inscribed radius
+    from anything it can hit (obstacles up to its top, and the walls outside the floor)."""
+    from scipy import ndimage
+
+    occupied = ground_truth_grid(scenario, resolution_m, (0.0, scenario.robot.height_m))
+    padded = np.pad(occupied, 1, constant_values=True)  # the walls around the floor
+    # distance [m] from each cell centre to the nearest occupied centre; half a cell is the
+    # discretisation error of that centre rule, so it is given back
+    dist = ndimage.distance_transform_edt(~padded) * resolution_m
+    return (dist >= scenario.robot.inscribed_radius_m - resolution_m / 2)[1:-1, 1:-1]
+
+
+def unreachable_goal(scenario, resolution_m: float = 0.05) -> int | None:
+    """Index of the first goal the robot cannot drive to from the pose before it (the start, then
+    each goal in turn) over the ground-truth floor, or None when every one is reachable."""
+    from scipy import ndimage
+
+    free = reachable_free(scenario, resolution_m)
+    labels, _ = ndimage.label(free)  # 4-connected regions of free floor
+
+    def region(x: float, y: float) -> int:
+        col = min(int(x / resolution_m), free.shape[1] - 1)
+        row = min(int(y / resolution_m), free.shape[0] - 1)
+        return int(labels[row, col])
+
+    here = region(*scenario.start[:2])
+    for i, g in enumerate(scenario.goals):
+        there = region(*g.pose[:2])
+        if here == 0 or there != here:
+            return i
+        here = there
+    return None
+
+
+def export_grid(scenario, out, resolution_m: float = 0.05, z_range_m: tuple[float, float] | None = None) -> np.ndarray:
+    """Write the ground-truth grid to `out`: .npy (bool (H, W), row 0 at y = 0, cell (r, c) centred
+    at ((c + 0.5) res, (r + 0.5) res)) or .pgm (map_server style: north up, 0 occupied, 254 free).
+    z_range defaults to everything the robot can hit (floor to its top). Returns the grid."""
+    from pathlib import Path
+
+    out = Path(out)
+    z = z_range_m if z_range_m is not None else (0.0, scenario.robot.height_m)
+    grid = ground_truth_grid(scenario, resolution_m, z)
+    if out.suffix == ".npy":
+        np.save(out, grid)
+    elif out.suffix == ".pgm":
+        img = np.where(grid[::-1], 0, 254).astype(np.uint8)
+        out.write_bytes(f"P5\n{img.shape[1]} {img.shape[0]}\n255\n".encode() + img.tobytes())
+    else:
+        raise ConfigError(f"{out}: expected a .npy or .pgm file name")
     return grid

@@ -146,7 +146,10 @@ class ControllerCore:
         dist_goal = math.hypot(goal[0] - x, goal[1] - y)
         if self.arrived:
             return self._limited(0.0, 0.0, "arrived")
-        if dist_goal < p.goal_tolerance_m or (self.aligning and dist_goal < 3 * p.goal_tolerance_m):
+        if plan is not None and len(plan) >= 2:
+            self._adopt(plan)
+        near = dist_goal < p.goal_tolerance_m and self._on_last_piece()
+        if near or (self.aligning and dist_goal < 3 * p.goal_tolerance_m):
             self.aligning = True
             err = wrap_angle(goal[2] - yaw)
             if abs(err) < p.goal_yaw_tolerance_rad and abs(self.v) < 0.02 and abs(self.w) < 0.05:
@@ -156,10 +159,6 @@ class ControllerCore:
         self.aligning = False
         if plan is None or len(plan) < 2:
             return self._limited(0.0, 0.0, "idle")
-        key = (len(plan), float(plan[-1, 0]), float(plan[-1, 1]), float(plan[0, 0]), float(plan[0, 1]))
-        if key != self.plan_id:
-            self.plan_id, self.progress = key, 0
-            self.directions = travel_directions(plan)
         xy = plan[:, :2]
         # the piece up to the next cusp (the whole plan unless it reverses somewhere)
         d = self.directions
@@ -193,6 +192,20 @@ class ControllerCore:
         guard = self._guard_speed(sign * curvature, sign)
         v = min(v, guard)
         return self._limited(sign * v, sign * v * curvature, "track", guard)
+
+    def _adopt(self, plan: np.ndarray) -> None:
+        key = (len(plan), float(plan[-1, 0]), float(plan[-1, 1]), float(plan[0, 0]), float(plan[0, 1]))
+        if key != self.plan_id:
+            self.plan_id, self.progress = key, 0
+            self.directions = travel_directions(plan)
+
+    def _on_last_piece(self) -> bool:
+        """No cusp left between the progress point and the end of the plan (or no plan)."""
+        d = self.directions
+        if not len(d):
+            return True
+        i = min(self.progress, len(d) - 1)
+        return not bool((d[i:] != d[i]).any())
 
     def brake(self) -> Command:
         """Decelerate to a stop within the limits (no usable estimate this tick)."""

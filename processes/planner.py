@@ -22,8 +22,9 @@ at start and end, is checked again before it is accepted), reeds_shepp and dubin
 with `turning_radius_m`; reeds_shepp reverses at cusps). Planners: rrtconnect (first solution),
 rrtstar, informedrrtstar, bitstar (optimising, path length), astar (the study's grid A*, a baseline).
 
-Determinism: OMPL's RNG is seeded from the scenario seed; optimising planners stop after
-`check_budget` validity checks, not after a time, so lockstep runs repeat. What remains
+Determinism: OMPL's RNG is seeded from the scenario seed; a query stops at its first solution
+(rrtconnect) or after `check_budget` validity checks (all planners; the optimising ones spend it
+all), not after a time, so lockstep runs repeat. What remains
 time-dependent: `solve_time_s` is a wall-clock cap that only ends a query that would run longer.
 
 Replans when there is no plan, the goal changed, the rest of the plan is within
@@ -227,14 +228,12 @@ def ompl_plan(fp: GridFootprint, start, goal, params: PlannerParams, need: float
     setup.setPlanner(planner)
     out = None
     if valid(a) and valid(b):
-        if params.planner == "rrtconnect":
-            ptc = ob.timedPlannerTerminationCondition(params.solve_time_s)
-        else:
+        if params.planner != "rrtconnect":  # RRTConnect stops at its first solution
             setup.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
-            budget = checks[0] + params.check_budget
-            ptc = ob.plannerOrTerminationCondition(
-                ob.PlannerTerminationCondition(lambda: checks[0] >= budget),
-                ob.timedPlannerTerminationCondition(params.solve_time_s))
+        budget = checks[0] + params.check_budget
+        ptc = ob.plannerOrTerminationCondition(
+            ob.PlannerTerminationCondition(lambda: checks[0] >= budget),
+            ob.timedPlannerTerminationCondition(params.solve_time_s))
         status = setup.solve(ptc)
         info["solve_checks"] = checks[0]
         if str(status) == "Exact solution":

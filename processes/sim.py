@@ -27,8 +27,9 @@ from common.codec import decode
 from common.errors import CodecError, MessageRejected
 from common.node import READY_PREFIX, Context, Outbox, mesh_barrier, open_context
 from common.topics import CLOCK_HZ, PROCESSES, SCAN_PERIOD, SUPERVISOR, TOPICS, published_by
-from common.geometry import wrap_angle, yaw_from_quat
+from common.geometry import yaw_from_quat
 from common.scenario import Scenario
+from common.noise import BiasedSensor, WheelOdometry, lidar_ranges, odom_variances, pose_noise
 from common.world import OBSTACLE_GROUP, build_model
 
 
@@ -64,15 +65,21 @@ class Frame:
 
     tick: int
     ground_truth: np.ndarray  # (x, y, yaw, v, w)
-    odom: np.ndarray  # (x, y, yaw, v, w), integrated from noisy encoder increments
+    odom: np.ndarray  # (x, y, yaw, v, w), from the noisy encoders (or noisy truth, study profile)
     gyro: np.ndarray  # (3,) [rad/s]
     accel: np.ndarray  # (3,) [m/s^2]
     scan: np.ndarray | None = None  # (beams,) [m], inf where nothing is hit
+    points: np.ndarray | None = None  # (N, 3) [m] 3D LiDAR returns in base_link, when fitted
+    image: np.ndarray | None = None  # (H, W, 3) uint8 front camera, when fitted and renderable
     new_contacts: list[str] = field(default_factory=list)
 
 
+COLLISION_DEBOUNCE_TICKS = 30  # [ticks] 0.5 s apart from a geom before touching it again is a new event
+
+
 class SimCore:
-    """Physics, sensors and noise. Pure: MuJoCo and numpy only, randomness from `rng`."""
+    """Physics, sensors and noise (common/noise.py). Pure: MuJoCo and numpy only, randomness from
+    `rng`. The 3D LiDAR and the camera, when the scenario fits them, report on the scan's ticks."""
 
     def __init__(self, scenario: Scenario, rng: np.random.Generator):
         self.scenario = scenario
@@ -83,6 +90,7 @@ class SimCore:
         self.drive = DiffDrive(scenario.robot)
         m = self.model
         robot_bodies = [m.body(n).id for n in ("chassis", "wheel_left", "wheel_right")]
+        self._chassis = m.body("chassis").id
         self._is_robot_geom = np.isin(m.geom_bodyid, robot_bodies)
         self._floor = m.geom("floor").id
         self._enc = [m.sensor("encoder_left").adr[0], m.sensor("encoder_right").adr[0]]
@@ -94,17 +102,35 @@ class SimCore:
         self.scan_angles = np.linspace(-half, half, lidar.beams)
         self._ray_dirs = np.column_stack((np.cos(self.scan_angles), np.sin(self.scan_angles),
                                           np.zeros(lidar.beams)))
+        # rays see obstacles only (group 1): not the floor (group 0), not the robot (group 2)
         self._ray_group = np.zeros(6, np.uint8)
         self._ray_group[OBSTACLE_GROUP] = 1
         self._ray_geom = np.zeros(lidar.beams, np.int32)
         self._ray_dist = np.zeros(lidar.beams, np.float64)
+        self.cloud_dirs = self._lidar3d_dirs()  # (N, 3) unit rays in base_link, or None
         mujoco.mj_forward(m, self.data)
-        self._enc_prev = self._encoders()
-        x, y, yaw = scenario.start_pose
-        self.odom = np.array([x, y, yaw, 0.0, 0.0])
-        self._contacts: set[str] = set()
+        noise = scenario.noise
+        self.wheel_odometry = WheelOdometry(noise, scenario.robot, scenario.start_pose, self._encoders(), rng)
+        self.gyro_model = BiasedSensor(noise.gyro_sigma_radps, noise.gyro_bias_radps,
+                                       noise.gyro_bias_walk_radps_sqrt_s, rng)
+        self.accel_model = BiasedSensor(noise.accel_sigma_mps2, noise.accel_bias_mps2,
+                                        noise.accel_bias_walk_mps2_sqrt_s, rng)
+        self.odom = self.wheel_odometry.state.copy()
+        self._renderer = None
+        self.camera_error: str | None = None  # why images cannot be rendered here (then none are)
+        self._last_touch: dict[str, int] = {}  # geom name -> last tick in contact
         self.collisions: list[tuple[int, str]] = []  # (tick, name of what was hit)
         self.tick = 0
+
+    def _lidar3d_dirs(self) -> np.ndarray | None:
+        l3 = self.scenario.sensors.lidar3d
+        if l3 is None:
+            return None
+        elev = np.radians(np.linspace(l3.vertical_fov_deg[0], l3.vertical_fov_deg[1], l3.rings))
+        azim = np.linspace(-math.pi, math.pi, l3.horizontal_samples, endpoint=False)
+        e, a = np.meshgrid(elev, azim, indexing="ij")
+        return np.column_stack(((np.cos(e) * np.cos(a)).ravel(), (np.cos(e) * np.sin(a)).ravel(),
+                                np.sin(e).ravel()))
 
     def _encoders(self) -> np.ndarray:
         return self.data.sensordata[self._enc].copy()
@@ -117,11 +143,18 @@ class SimCore:
         return np.array([d.qpos[0], d.qpos[1], yaw, v, d.qvel[5]])  # angular in body frame
 
     def sense(self, with_scan: bool) -> Frame:
-        noise = self.scenario.noise
-        gyro = self.data.sensordata[self._gyro:self._gyro + 3] + self.rng.normal(0, noise.gyro_sigma_radps, 3)
-        accel = self.data.sensordata[self._accel:self._accel + 3] + self.rng.normal(0, noise.accel_sigma_mps2, 3)
-        scan = self._scan() if with_scan else None
-        frame = Frame(self.tick, self.ground_truth(), self.odom.copy(), gyro, accel, scan)
+        """The sensors at the current tick; the LiDARs and camera only when `with_scan`."""
+        d = self.data
+        gyro = self.gyro_model.read(d.sensordata[self._gyro:self._gyro + 3], DT_S)
+        accel = self.accel_model.read(d.sensordata[self._accel:self._accel + 3], DT_S)
+        truth = self.ground_truth()
+        odom = pose_noise(self.scenario.noise, truth, self.rng) \
+            if self.scenario.noise.odom_from == "ground_truth" else self.odom.copy()
+        frame = Frame(self.tick, truth, odom, gyro, accel)
+        if with_scan:
+            frame.scan = self._scan()
+            frame.points = self.cloud() if self.cloud_dirs is not None else None
+            frame.image = self.render() if self.scenario.sensors.camera is not None else None
         return frame
 
     def _scan(self) -> np.ndarray:
@@ -131,50 +164,73 @@ class SimCore:
         dirs = self._ray_dirs @ d.site_xmat[self._lidar_site].reshape(3, 3).T
         mujoco.mj_multiRay(self.model, d, origin, dirs.ravel(), self._ray_group, 1, -1,
                            self._ray_geom, self._ray_dist, None, lidar.beams, lidar.range_max_m)
-        ranges = self._ray_dist.copy()
-        hit = (ranges >= 0) & (ranges <= lidar.range_max_m)
-        ranges[hit] += self.rng.normal(0, self.scenario.noise.lidar_range_sigma_m, int(hit.sum()))
-        ranges[~hit] = np.inf  # REP 117: no return
-        return np.maximum(ranges, lidar.range_min_m, where=hit, out=ranges)
+        hit = (self._ray_dist >= 0) & (self._ray_dist <= lidar.range_max_m)
+        return lidar_ranges(self.scenario.noise, self._ray_dist, hit, lidar.range_min_m, self.rng)
+
+    def cloud(self) -> np.ndarray:
+        """(N, 3) [m] 3D LiDAR returns in base_link (no-return rays left out), with range noise and
+        dropouts. base_link is the chassis body frame (on the floor between the wheels)."""
+        l3 = self.scenario.sensors.lidar3d
+        d = self.data
+        world_from_base = d.xmat[self._chassis].reshape(3, 3)
+        mount = np.asarray(l3.mount_xyz_m)
+        origin = d.xpos[self._chassis] + world_from_base @ mount
+        n = len(self.cloud_dirs)
+        geom, dist = np.zeros(n, np.int32), np.zeros(n, np.float64)
+        mujoco.mj_multiRay(self.model, d, origin, (self.cloud_dirs @ world_from_base.T).ravel(),
+                           self._ray_group, 1, -1, geom, dist, None, n, l3.range_max_m)
+        hit = (dist >= l3.range_min_m) & (dist <= l3.range_max_m)
+        r = lidar_ranges(self.scenario.noise, dist, hit, l3.range_min_m, self.rng)
+        keep = np.isfinite(r)
+        return mount + self.cloud_dirs[keep] * r[keep, None]
+
+    def render(self) -> np.ndarray | None:
+        """(H, W, 3) uint8 from the front camera, or None where offscreen GL does not work here
+        (`camera_error` then says why, and no further attempt is made)."""
+        if self.camera_error is not None:
+            return None
+        if self._renderer is None:
+            cam = self.scenario.sensors.camera
+            try:
+                self._renderer = mujoco.Renderer(self.model, height=cam.height, width=cam.width)
+            except (RuntimeError, ImportError, AttributeError, OSError, mujoco.FatalError) as exc:
+                self.camera_error = f"{type(exc).__name__}: {exc}"
+                return None
+        self._renderer.update_scene(self.data, camera="front")
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
 
     def step(self, v_cmd: float, w_cmd: float) -> list[str]:
-        """Advance one tick under the (limited) command; returns the names of newly hit bodies."""
+        """Advance one tick under the (limited) command; returns the names of newly hit geoms."""
         self.drive.limit(v_cmd, w_cmd, DT_S)
         self.data.ctrl[:] = self.drive.wheel_speeds()
-        new: list[str] = []
+        touching: set[str] = set()
         for _ in range(self.substeps):
             mujoco.mj_step(self.model, self.data)
-            new.extend(self._new_contacts())
+            touching |= self._touching()
         self.tick += 1
-        self._integrate_odometry()
+        # debounce: a contact that flickers (bounces, grazes) within the window is the same touch
+        new = sorted(n for n in touching
+                     if self.tick - self._last_touch.get(n, -COLLISION_DEBOUNCE_TICKS - 1) > COLLISION_DEBOUNCE_TICKS)
+        self._last_touch.update({n: self.tick for n in touching})
+        self.odom = self.wheel_odometry.update(self._encoders(), DT_S).copy()
         self.collisions.extend((self.tick, n) for n in new)
         return new
 
-    def _new_contacts(self) -> list[str]:
+    def _touching(self) -> set[str]:
+        """Names of the geoms (anything but the floor) the robot touches now."""
         m, d = self.model, self.data
-        touching: set[str] = set()
-        if d.ncon:
-            geoms = d.contact.geom[:d.ncon]  # (n, 2), vectorised: a Python loop costs ~80 us
-            ours = self._is_robot_geom[geoms]
-            mixed = ours[:, 0] != ours[:, 1]
-            other = np.where(ours[:, 0], geoms[:, 1], geoms[:, 0])[mixed]
-            touching = {m.geom(int(g)).name or f"geom{g}" for g in other if g != self._floor}
-        new = sorted(touching - self._contacts)
-        self._contacts = touching
-        return new
-
-    def _integrate_odometry(self) -> None:
-        """Dead-reckon the wheel encoders (noisy angle increments), midpoint rule."""
-        r = self.scenario.robot
-        enc = self._encoders()
-        dphi = enc - self._enc_prev + self.rng.normal(0, self.scenario.noise.encoder_sigma_rad, 2)
-        self._enc_prev = enc
-        ds = r.wheel_radius_m * (dphi[0] + dphi[1]) / 2
-        dyaw = r.wheel_radius_m * (dphi[1] - dphi[0]) / r.wheel_separation_m
-        x, y, yaw = self.odom[:3]
-        mid = yaw + dyaw / 2
-        self.odom = np.array([x + ds * math.cos(mid), y + ds * math.sin(mid), wrap_angle(yaw + dyaw),
-                              ds / DT_S, dyaw / DT_S])
+        if not d.ncon:
+            return set()
+        geoms = d.contact.geom[:d.ncon]  # (n, 2), vectorised: a Python loop costs ~80 us
+        ours = self._is_robot_geom[geoms]
+        mixed = ours[:, 0] != ours[:, 1]
+        other = np.where(ours[:, 0], geoms[:, 1], geoms[:, 0])[mixed]
+        return {m.geom(int(g)).name or f"geom{g}" for g in other if g != self._floor}
 
 
 # ---- shell --------------------------------------------------------------------------------------
@@ -246,10 +302,10 @@ def publish_frame(outbox: Outbox, core: SimCore, frame: Frame) -> None:
     noise, r = core.scenario.noise, core.scenario.robot
     outbox.new_tick()
     outbox.publish("ground_truth/odom", messages.odometry(ns, *frame.ground_truth), ns)
-    enc_var = (r.wheel_radius_m * noise.encoder_sigma_rad) ** 2
+    xy_var, yaw_var, v_var, w_var = odom_variances(noise, r, DT_S)
     outbox.publish("odom", messages.odometry(
-        ns, *frame.odom, pose_cov=[enc_var, enc_var, 1e6, 1e6, 1e6, enc_var],
-        twist_cov=[enc_var / DT_S**2, 1e6, 1e6, 1e6, 1e6, enc_var / DT_S**2]), ns)
+        ns, *frame.odom, pose_cov=[xy_var, xy_var, 1e6, 1e6, 1e6, yaw_var],
+        twist_cov=[v_var, 1e6, 1e6, 1e6, 1e6, w_var]), ns)
     outbox.publish("imu", messages.imu(ns, frame.gyro, frame.accel, noise.gyro_sigma_radps**2,
                                        noise.accel_sigma_mps2**2), ns)
     if frame.scan is not None:
@@ -257,7 +313,21 @@ def publish_frame(outbox: Outbox, core: SimCore, frame: Frame) -> None:
         outbox.publish("scan", messages.laser_scan(
             ns, core.scan_angles[0], core.scan_angles[1] - core.scan_angles[0], lidar.range_min_m,
             lidar.range_max_m, frame.scan, scan_time=SCAN_PERIOD * DT_S), ns)
+    if frame.points is not None:
+        outbox.publish("points", messages.point_cloud(ns, frame.points), ns)
+    if frame.image is not None:
+        outbox.publish("camera/image", _image(ns, frame.image), ns)
     outbox.publish("clock", messages.clock(ns), ns)
+
+
+def _image(ns: int, rgb: np.ndarray):
+    """sensor_msgs/Image, rgb8, of an (H, W, 3) uint8 render from the front camera."""
+    from common.codec import TYPES
+
+    h, w = rgb.shape[:2]
+    return TYPES["sensor_msgs/msg/Image"](header=messages.header(ns, "front_camera"), height=h, width=w,
+                                          encoding="rgb8", is_bigendian=0, step=3 * w,
+                                          data=np.ascontiguousarray(rgb, dtype=np.uint8).ravel())
 
 
 def main(argv=None) -> int:
@@ -295,6 +365,9 @@ def _run(ctx: Context, mcap, stop: threading.Event) -> int:
     if not mesh_barrier(ctx.bus, "sim", stop, 30.0, ctx.log) or not _wait_ready(ctx, goal_seen, stop):
         return 1
     ctx.log.info("all processes ready; %s in %s mode", sc.name, "realtime" if ctx.args.realtime else "lockstep")
+    if sc.sensors.camera is not None and core.render() is None:
+        ctx.log.warning("camera fitted but no offscreen GL here (%s; MUJOCO_GL=egl or osmesa "
+                        "may work): no camera/image this run", core.camera_error)
     limit_ticks = int(round(sc.time_limit_s * CLOCK_HZ))
     wall0 = time.monotonic()
     stale = 0

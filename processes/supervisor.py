@@ -7,6 +7,8 @@ the run's MCAP files back and writes summary.json and TUM trajectories. Exit 0 o
 was reached (ground truth within goal_reached_m) without collision.
 
 Subscribes: events, ground_truth/odom (progress). Publishes: goal_pose.
+Goals: goal_pose carries goals[0] and starts the run; the planner and controller then follow the
+scenario's goals in order by themselves (common/goals.py), and `arrived` means the last one.
 """
 
 from __future__ import annotations
@@ -293,8 +295,26 @@ def _print_summary(summary: dict, out: Path) -> None:
 
 
 def scenarios_command(argv=None) -> int:
+    """`zenav scenarios`: the built-ins, a line each; `--export-grid NAME OUT.npy|OUT.pgm` writes a
+    scenario's ground-truth grid (common/world.py export_grid)."""
     from common.errors import ConfigError
 
+    p = argparse.ArgumentParser(prog="zenav scenarios", description="List the built-in scenarios.")
+    p.add_argument("--export-grid", nargs=2, metavar=("SCENARIO", "OUT"),
+                   help="write the ground-truth occupancy grid (.npy bool, or .pgm image)")
+    p.add_argument("--resolution", type=float, default=0.05, help="[m] cell size of the exported grid")
+    args = p.parse_args(argv)
+    if args.export_grid:
+        from common.world import export_grid
+
+        try:
+            grid = export_grid(load(args.export_grid[0]), args.export_grid[1], args.resolution)
+        except (ConfigError, OSError) as exc:
+            print(f"zenav scenarios: {exc}", file=sys.stderr)
+            return 2
+        print(f"{args.export_grid[1]}: {grid.shape[1]} x {grid.shape[0]} cells of {args.resolution} m, "
+              f"{int(grid.sum())} occupied")
+        return 0
     for name in builtin_names():
         try:
             s = load(name)
