@@ -80,18 +80,103 @@ class Lidar2D:
 
 
 @dataclass(frozen=True)
+class Lidar3D:
+    """A spinning multi-ring LiDAR (the Nova Carter's Hesai XT32 is 32 rings, -16..+15 deg),
+    published as `points` at the scan rate. Rays see obstacles (geom group 1), not the floor: the
+    cloud needs no ground removal downstream."""
+
+    rings: int = 32
+    vertical_fov_deg: tuple[float, float] = (-16.0, 15.0)  # [deg] lowest and highest ring
+    horizontal_samples: int = 360  # per ring, over 360 deg
+    range_min_m: float = 0.1
+    range_max_m: float = 20.0
+    mount_xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.45)  # base_from_lidar3d, on a mast
+
+
+@dataclass(frozen=True)
+class Camera:
+    """The front camera (models/carter.xml `front`), rendered offscreen at the scan rate (10 Hz)."""
+
+    width: int = 320
+    height: int = 240
+
+
+@dataclass(frozen=True)
 class Sensors:
+    """What is fitted: the 2D LiDAR always; a 3D LiDAR and a camera only when their table is given."""
+
     lidar2d: Lidar2D = field(default_factory=Lidar2D)
+    lidar3d: Lidar3D | None = None
+    camera: Camera | None = None
+
+
+# Each profile's parameter values; a scenario's [noise] table overrides any of them.
+NOISE_PROFILES: dict[str, dict[str, object]] = {
+    "none": dict(
+        odom_from="encoders", encoder_counts_per_rev=0, encoder_sigma_rad=0.0,
+        wheel_radius_error_left=0.0, wheel_radius_error_right=0.0, slip_turn_fraction=0.0,
+        slip_turn_sigma=0.0, odom_xy_sigma_m=0.0, odom_yaw_sigma_rad=0.0, odom_v_sigma_mps=0.0,
+        odom_w_sigma_radps=0.0, gyro_sigma_radps=0.0, gyro_bias_radps=0.0, gyro_bias_walk_radps_sqrt_s=0.0,
+        accel_sigma_mps2=0.0, accel_bias_mps2=0.0, accel_bias_walk_mps2_sqrt_s=0.0,
+        lidar_range_sigma_m=0.0, lidar_dropout_prob=0.0),
+    # The study's simulation: white noise on the odometry pose and twist (its odometry-only errors,
+    # mean 0.067 m / RMS 0.077 m in position and RMS 0.020 rad in heading, are what sigma 0.05 m per
+    # axis and 0.02 rad give), white gyro and accelerometer noise, a clean LiDAR.
+    "study": dict(
+        odom_from="ground_truth", encoder_counts_per_rev=0, encoder_sigma_rad=0.0,
+        wheel_radius_error_left=0.0, wheel_radius_error_right=0.0, slip_turn_fraction=0.0,
+        slip_turn_sigma=0.0, odom_xy_sigma_m=0.05, odom_yaw_sigma_rad=0.02, odom_v_sigma_mps=0.02,
+        odom_w_sigma_radps=0.02, gyro_sigma_radps=0.01, gyro_bias_radps=0.0, gyro_bias_walk_radps_sqrt_s=0.0,
+        accel_sigma_mps2=0.05, accel_bias_mps2=0.0, accel_bias_walk_mps2_sqrt_s=0.0,
+        lidar_range_sigma_m=0.0, lidar_dropout_prob=0.0),
+    # What a calibrated AMR's wheel odometry and a MEMS IMU do: 4096-count encoders, wheel radii off
+    # by 0.1 % either way, yaw over-reported by 2 % in turns (scrub), a gyro bias of 0.001 rad/s that
+    # random-walks, a biased accelerometer, and a LiDAR with 1 cm range noise and 1 % dropouts.
+    "realistic": dict(
+        odom_from="encoders", encoder_counts_per_rev=4096, encoder_sigma_rad=0.0,
+        wheel_radius_error_left=0.001, wheel_radius_error_right=-0.001, slip_turn_fraction=0.02,
+        slip_turn_sigma=0.01, odom_xy_sigma_m=0.0, odom_yaw_sigma_rad=0.0, odom_v_sigma_mps=0.0,
+        odom_w_sigma_radps=0.0, gyro_sigma_radps=0.01, gyro_bias_radps=0.001,
+        gyro_bias_walk_radps_sqrt_s=1e-4, accel_sigma_mps2=0.05, accel_bias_mps2=0.02,
+        accel_bias_walk_mps2_sqrt_s=1e-3, lidar_range_sigma_m=0.01, lidar_dropout_prob=0.01),
+}
+DEFAULT_NOISE_PROFILE = "realistic"
 
 
 @dataclass(frozen=True)
 class Noise:
-    """White noise on the sensors (1 sigma). Encoder noise is on each wheel's angle increment."""
+    """Sensor noise by profile (NOISE_PROFILES); every parameter left out takes the profile's value.
 
-    encoder_sigma_rad: float = 0.0005  # [rad] per tick per wheel (~ a 4096-count encoder's quantisation)
-    gyro_sigma_radps: float = 0.01
-    accel_sigma_mps2: float = 0.05
-    lidar_range_sigma_m: float = 0.01
+    The models are in common/noise.py. Sigmas are 1 sigma; `_walk_..._sqrt_s` are random-walk
+    densities (the bias spreads by that times sqrt(seconds))."""
+
+    profile: str = DEFAULT_NOISE_PROFILE  # study | realistic | none
+    odom_from: str | None = None  # encoders: dead-reckoned wheels; ground_truth: true pose + white noise
+    encoder_counts_per_rev: int | None = None  # 0 = exact angles
+    encoder_sigma_rad: float | None = None  # [rad] white, per tick per wheel increment
+    wheel_radius_error_left: float | None = None  # fraction: the wheel rolls as if R (1 + e)
+    wheel_radius_error_right: float | None = None
+    slip_turn_fraction: float | None = None  # fraction of the yaw increment over-reported
+    slip_turn_sigma: float | None = None  # its white part, per tick
+    odom_xy_sigma_m: float | None = None  # [m] ground_truth odometry only
+    odom_yaw_sigma_rad: float | None = None
+    odom_v_sigma_mps: float | None = None
+    odom_w_sigma_radps: float | None = None
+    gyro_sigma_radps: float | None = None
+    gyro_bias_radps: float | None = None  # [rad/s] initial bias, every axis
+    gyro_bias_walk_radps_sqrt_s: float | None = None  # [rad/s/sqrt(s)]
+    accel_sigma_mps2: float | None = None
+    accel_bias_mps2: float | None = None  # [m/s^2] initial bias, every axis
+    accel_bias_walk_mps2_sqrt_s: float | None = None
+    lidar_range_sigma_m: float | None = None  # [m] 2D and 3D LiDAR
+    lidar_dropout_prob: float | None = None  # per beam
+
+    def __post_init__(self):
+        if self.profile not in NOISE_PROFILES:
+            raise ValueError(f"profile: expected one of {', '.join(NOISE_PROFILES)}, got {self.profile!r}")
+        for name, value in NOISE_PROFILES[self.profile].items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
 
 
 # ---- process parameters -------------------------------------------------------------------------
@@ -196,6 +281,8 @@ class Scenario:
     seed: int = 0
     time_limit_s: float = 120.0
     goal_reached_m: float = 0.25  # [m] ground truth within this of the goal counts as reached
+    # [m] an intermediate goal is passed once the drive estimate is this close (common/goals.py)
+    waypoint_radius_m: float = 0.3
     robot: RobotParams = field(default_factory=RobotParams)
     sensors: Sensors = field(default_factory=Sensors)
     noise: Noise = field(default_factory=Noise)
@@ -240,6 +327,16 @@ def load(name_or_path: str, overrides: dict[str, object] | None = None) -> Scena
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{where}: not valid TOML: {exc}") from None
     data.pop("source", None)
+    overrides = dict(overrides or {})
+    noise = data.get("noise")
+    if "noise.profile" in overrides:
+        # the profile fills the parameters left out, so it is chosen before the table is built
+        if not isinstance(noise, dict):
+            noise = data["noise"] = {}
+        noise["profile"] = overrides.pop("noise.profile")
+    profile = noise.get("profile", DEFAULT_NOISE_PROFILE) if isinstance(noise, dict) else DEFAULT_NOISE_PROFILE
+    if not isinstance(profile, str) or profile not in NOISE_PROFILES:
+        raise ConfigError(f"{where}: noise.profile: expected one of {', '.join(NOISE_PROFILES)}, got {profile!r}")
     scenario = from_dict(Scenario, data, where)
     if overrides:
         scenario = with_overrides(scenario, overrides, "--set")
@@ -249,8 +346,9 @@ def load(name_or_path: str, overrides: dict[str, object] | None = None) -> Scena
 
 
 def validate(s: Scenario, where: str) -> None:
-    """Checks beyond types: sizes positive, start and goals on the floor and not inside obstacles."""
-    from common.world import obstacle_footprints, point_in_obstacles  # world imports this module
+    """Checks beyond types: sizes and choices, start and goals on the floor, not inside obstacles,
+    and each goal reachable from the one before (common/world.py reachable)."""
+    from common.world import obstacle_footprints, point_in_obstacles, unreachable_goal  # world imports us
 
     sx, sy = s.world.size_m
     if sx <= 0 or sy <= 0:
@@ -295,3 +393,8 @@ def validate(s: Scenario, where: str) -> None:
         if hit:
             raise ConfigError(f"{where}: {key}: ({x}, {y}) is inside or within {margin:.2f} m of {hit}; "
                               "expected a pose in free space")
+    i = unreachable_goal(s)
+    if i is not None:
+        before = "start" if i == 0 else f"goals[{i - 1}]"
+        raise ConfigError(f"{where}: goals[{i}].pose: {s.goals[i].pose[:2]} cannot be reached from {before} "
+                          f"by a robot of {2 * margin:.2f} m width; expected a goal connected by free floor")
