@@ -124,7 +124,7 @@ def read_run(run_dir: Path) -> dict:
                        "ate_m": ate_m(g, e), "rpe_1m_m": rpe_m(g, e), "xy": e[:, :2]}
     plans = read_plans(run_dir / "planner.mcap", "carter")
     return {"summary": summary, "gt_xy": gt[:, :2], "modes": modes,
-            "plan_xy": plans[-1][1][:, :2] if plans else np.zeros((0, 2)),
+            "plans_xy": [plan[:, :2] for _, plan in plans],
             "t_gt": t_gt, "gt": gt, "plans": plans}
 
 
@@ -201,7 +201,9 @@ def figures(name: str, runs: dict[str, list[dict]], out: Path) -> list[tuple[str
     for ax, mode in zip(axes[0], modes):
         for k, r in enumerate(runs[mode]):
             first = k == 0
-            ax.plot(*r["plan_xy"].T, "--", color="orange", lw=1.2, label="plan (last)" if first else None)
+            for n, plan in enumerate(r["plans_xy"] if first else []):
+                ax.plot(*plan.T, "--", color="orange", lw=1.4 if n == 0 else 0.8, alpha=1 if n == 0 else 0.5,
+                        label="plan" if n == 0 else ("replans" if n == 1 else None))
             ax.plot(*r["gt_xy"].T, "k-", lw=1.0, alpha=1 if first else 0.35, label="ground truth" if first else None)
             if mode in r["modes"]:
                 ax.plot(*r["modes"][mode]["xy"].T, color=COLORS[mode], lw=1.0, alpha=1 if first else 0.35,
