@@ -1,7 +1,7 @@
 """bench (`zenav bench`): how fast the pipeline runs on this machine, and where its time goes.
 
     zenav bench [--out FILE] [--quick] [--repeats N] [--pipeline-repeats N] [--realtime-soak S]
-                [--py-spy PATH --profile-s S]
+                [--time-limit-s S] [--profile [--py-spy PATH] [--profile-s S]]
 
 Measures, each on this machine, and prints a table and writes JSON (default bench.json):
 - pipeline: `zenav run` on `default` in lockstep, recording and with --no-record. Two real-time
@@ -19,7 +19,7 @@ Measures, each on this machine, and prints a table and writes JSON (default benc
   CLOCK_MONOTONIC;
 - per-operation costs of the pure cores: EKF step, controller step, mapper update vs map size and
   beam count, occupancy + costmap, inflation, OMPL solve on `default`.
-Cheap figures are repeated (--repeats) and reported as min/median/max over repeats. With --py-spy,
+Cheap figures are repeated (--repeats) and reported as min/median/max over repeats. With --profile,
 one more recorded pipeline run is sampled by py-spy per process during the ticking phase and the
 top self/inclusive costs per process go into the JSON (`profile`).
 """
@@ -58,6 +58,8 @@ TARGET_TICK_P99_MS = 5.0
 TARGET_MAP_GROWTH = 2.0
 HOP_NAMESPACES = {"raw_64B": 64, "raw_1500B": 1500, "codec_twist": None, "codec_scan": None}
 CEILING_NS = "ceiling"
+# leaf frames of a blocked thread (Thread.run's leaf is zenoh's native channel receive)
+WAIT_FRAMES = ("Condition.wait (", "Event.wait (", "Thread.run (", "sleep (", "Thread._wait_for_tstate_lock (")
 SIM_TOPICS = ("ground_truth/odom", "odom", "imu", "scan", "clock")
 
 
@@ -593,7 +595,30 @@ def proc_sample(pid: int) -> dict | None:
     name = next((c.decode().split(".")[-1] for c, prev in zip(cmd[1:], cmd) if prev == b"-m"), None)
     if name is None:
         return None  # not one of ours (a helper a library spawned, or a zombie)
-    return {"name": name, "cpu_s": cpu, "rss_mb": mem.get("VmRSS", 0.0), "hwm_mb": mem.get("VmHWM", 0.0)}
+    return {"name": name, "cpu_s": cpu, "rss_mb": mem.get("VmRSS", 0.0), "hwm_mb": mem.get("VmHWM", 0.0),
+            "threads": thread_cpu(pid)}
+
+
+def thread_cpu(pid: int) -> dict[str, float]:
+    """CPU seconds by thread group: the Python main thread, the other Python threads (zenoh's
+    subscriber callbacks run on them), and native threads by name without their number (zenoh's
+    tx-/rx-/acc-, Rerun's batcher and writer)."""
+    out: dict[str, float] = defaultdict(float)
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            comm = (task / "comm").read_text().strip()
+            stat = (task / "stat").read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2:].split()
+        if task.name == str(pid):
+            group = "python main thread"
+        elif comm == "python" or comm.startswith("python"):
+            group = "python other threads (zenoh callbacks, BLAS)"
+        else:
+            group = re.sub(r"\d+$", "", comm)
+        out[group] += (int(fields[11]) + int(fields[12])) / _clk_tck()
+    return dict(out)
 
 
 class ProcSampler(threading.Thread):
@@ -619,9 +644,11 @@ class ProcSampler(threading.Thread):
                 self.timeline.append((now, snap))
             self.done.wait(self.period_s)
 
-    def cpu_between(self, name: str, t_a: float, t_b: float) -> float | None:
-        """CPU seconds `name` used between wall times t_a and t_b (nearest samples inside)."""
-        pts = [(t, s[name]["cpu_s"]) for t, s in self.timeline if name in s]
+    def cpu_between(self, name: str, t_a: float, t_b: float, thread: str | None = None) -> float | None:
+        """CPU seconds `name` (or one of its thread groups) used between wall times t_a and t_b,
+        from the samples inside, scaled to the whole interval."""
+        pts = [(t, s[name]["cpu_s"] if thread is None else s[name]["threads"].get(thread, 0.0))
+               for t, s in self.timeline if name in s]
         inside = [p for p in pts if t_a <= p[0] <= t_b]
         if len(inside) < 2:
             return None
@@ -729,6 +756,8 @@ def run_pipeline(workdir: Path, record: bool, extra: list[str] = (), py_spy: str
            "sim_time_s": summary.get("sim_time_s"), "summary_rtf": summary.get("realtime_factor"),
            "supervisor_wall_s": summary.get("wall_time_s"), "bench_wall_s": wall,
            "startup_s": fig["t_first"] - t_start if "t_first" in fig else None,
+           # the sim's own measure (clock k sent -> cmd_vel k held, its perf_counter), recorded runs only
+           "sim_tick_latency_ms": get(summary, "process_stats", "sim", "tick_latency_ms"),
            **{k: v for k, v in fig.items() if not k.startswith("t_")}}
     if sup.returncode not in (0, 1) or "t_first" not in fig:
         res["log_tail"] = log[-2000:]
@@ -739,12 +768,18 @@ def run_pipeline(workdir: Path, record: bool, extra: list[str] = (), py_spy: str
         steady = sampler.cpu_between(name, fig["t_first"], fig["t_last"]) if sim_s else None
         procs[name] = {"cpu_s_total": last["cpu_s"], "peak_rss_mb": last["hwm_mb"],
                        "cpu_s_per_sim_s": steady / sim_s if steady is not None and sim_s else None}
+        if steady and sim_s:
+            groups = {g: sampler.cpu_between(name, fig["t_first"], fig["t_last"], g) for g in last["threads"]}
+            procs[name]["threads_cpu_s_per_sim_s"] = {g: round(v / sim_s, 4) for g, v in
+                                                      sorted(groups.items(), key=lambda kv: -(kv[1] or 0)) if v}
     res["processes"] = procs
     if spies:
         res["profile"] = {}
         for f in sorted(out.glob("*.pyspy.txt")):
             name = f.name.removesuffix(".pyspy.txt")
-            cpu = procs.get(name, {}).get("cpu_s_per_sim_s")
+            # py-spy sees Python threads only: their CPU is what its shares divide
+            threads = procs.get(name, {}).get("threads_cpu_s_per_sim_s", {})
+            cpu = sum(v for g, v in threads.items() if g.startswith("python"))
             res["profile"][name] = profile_summary(f, cpu * 1e3 / CLOCK_HZ if cpu else None)
     shutil.rmtree(out, ignore_errors=True)
     return res
@@ -772,7 +807,7 @@ def profile_summary(raw_path: Path, cpu_ms_per_tick: float | None = None, top: i
     [frame, % of the process's busy samples, ms per tick]: the share times the process's measured
     CPU ms per tick (py-spy counts a runnable thread as busy, so shares, not its counts, are used)."""
     self_c, incl = Counter(), Counter()
-    total = 0
+    total = waiting = 0
     if not raw_path.exists():
         return {"samples": 0}
     for line in raw_path.read_text().splitlines():
@@ -780,6 +815,9 @@ def profile_summary(raw_path: Path, cpu_ms_per_tick: float | None = None, top: i
         if not n.isdigit():
             continue
         frames = [re.sub(r":\d+\)$", ")", f) for f in stack.split(";") if not f.startswith(("process ", "thread "))]
+        if frames and frames[-1].startswith(WAIT_FRAMES):
+            waiting += int(n)  # blocked (lock, event, zenoh's channel): no CPU, whatever py-spy thought
+            continue
         total += int(n)
         if frames:
             self_c[frames[-1]] += int(n)
@@ -792,7 +830,7 @@ def profile_summary(raw_path: Path, cpu_ms_per_tick: float | None = None, top: i
 
     skip = ("<module>", "_bootstrap", "Thread.run", "runpy", "main (")
     incl_top = Counter({f: k for f, k in incl.items() if not any(s in f for s in skip)})
-    return {"samples": total, "cpu_ms_per_tick": cpu_ms_per_tick, "self_pct": pct(self_c),
+    return {"samples": total, "waiting_samples": waiting, "cpu_ms_per_tick": cpu_ms_per_tick, "self_pct": pct(self_c),
             "inclusive_pct": pct(incl_top)}
 
 
@@ -846,8 +884,10 @@ def targets(res: dict) -> list[dict]:
     add("same, summary real-time factor incl. start-up (x)", get(res, "pipeline", "record", "summary_rtf", "median"),
         TARGET_RTF)
     add("pipeline share of the sim-alone ceiling", get(res, "pipeline", "share_of_ceiling"), TARGET_SHARE)
-    add("tick latency p99 (ms)", get(res, "pipeline", "record", "tick_latency_p99_ms", "median"), TARGET_TICK_P99_MS,
-        False)
+    rec = get(res, "pipeline", "record") or {}
+    sim_own = get(rec, "sim_tick_latency_p99_ms", "median")  # the sim's own clock when it recorded one
+    add(f"tick latency p99, {'sim-measured' if sim_own is not None else 'observer'} (ms)",
+        sim_own if sim_own is not None else get(rec, "tick_latency_p99_ms", "median"), TARGET_TICK_P99_MS, False)
     growth = get(res, "ops", "mapper_growth_ms") or {}
     key = next((k for k in growth if k.startswith("growth_area")), None)
     add("mapper per-scan cost, 200 m over 40 m map (x)", get(growth, key, "median") if key else None,
@@ -865,6 +905,8 @@ def pipeline_block(runs: list[dict]) -> dict:
     out["tick_latency_p50_ms"] = spread([r.get("tick_latency_ms", {}).get("p50") for r in runs])
     out["tick_latency_p99_ms"] = spread([r.get("tick_latency_ms", {}).get("p99") for r in runs])
     out["tick_period_p50_ms"] = spread([r.get("tick_period_ms", {}).get("p50") for r in runs])
+    out["sim_tick_latency_p50_ms"] = spread([get(r, "sim_tick_latency_ms", "p50") for r in runs])
+    out["sim_tick_latency_p99_ms"] = spread([get(r, "sim_tick_latency_ms", "p99") for r in runs])
     names = sorted({n for r in runs for n in r.get("processes", {})})
     out["processes"] = {n: {"cpu_s_per_sim_s": spread([r["processes"].get(n, {}).get("cpu_s_per_sim_s") for r in runs]),
                             "cpu_s_total": spread([r["processes"].get(n, {}).get("cpu_s_total") for r in runs]),
@@ -890,17 +932,21 @@ def run_bench(args) -> dict:
     t0 = time.monotonic()
     step = _progress(t0)
     n_small = 300 if quick else 2000
-    step("per-operation costs")
-    res["ops"] = {
-        "ekf_step_us": _safe(lambda: repeated(lambda: ekf_step_us(n_small), reps)),
-        "controller_step_us": _safe(lambda: repeated(lambda: controller_step_us(n_small), reps)),
-        "inflation_ms": _safe(lambda: repeated(lambda: inflation_ms(5 if quick else 20), reps)),
-        "mapper_default_ms": _safe(lambda: repeated(lambda: mapper_default_ms(5 if quick else 10), reps)),
-        "mapper_growth_ms": _safe(lambda: repeated(lambda: mapper_growth_ms(scans=5 if quick else 20), reps)),
-        "mapper_method": mapper_method(),
-        "ompl_solve_ms": _safe(lambda: repeated(lambda: ompl_solve_ms(5 if quick else 20), 1 if quick else min(reps, 2))),
-        "codec_us": _safe(lambda: repeated(lambda: codec_us(100 if quick else 500), reps)),
+    ops = {
+        "ekf_step_us": lambda: repeated(lambda: ekf_step_us(n_small), reps),
+        "controller_step_us": lambda: repeated(lambda: controller_step_us(n_small), reps),
+        "inflation_ms": lambda: repeated(lambda: inflation_ms(5 if quick else 20), reps),
+        "mapper_default_ms": lambda: repeated(lambda: mapper_default_ms(5 if quick else 10), reps),
+        # the 200 m map is 16 M cells: two repeats of 10 scans per size keep the bench inside 5 minutes
+        "mapper_growth_ms": lambda: repeated(lambda: mapper_growth_ms(scans=3 if quick else 10), min(reps, 2)),
+        # 20 plans are the samples; repeating them costs seconds per repeat
+        "ompl_solve_ms": lambda: repeated(lambda: ompl_solve_ms(5 if quick else 20), 1),
+        "codec_us": lambda: repeated(lambda: codec_us(100 if quick else 500), reps),
     }
+    res["ops"] = {"mapper_method": mapper_method()}
+    for name, fn in ops.items():
+        step(name)
+        res["ops"][name] = _safe(fn)
     step("sim alone")
     res["sim_alone"] = {"compute_only": repeated(lambda: sim_compute_rtf(120 if quick else 600), reps)}
     peer = EchoPeer()
@@ -924,7 +970,7 @@ def run_bench(args) -> dict:
     rtf = res["pipeline"]["record"]["steady_rtf"]["median"]
     ceiling = res["sim_alone"]["bus_lockstep"]["rtf"]["median"]
     res["pipeline"]["share_of_ceiling"] = rtf / ceiling if rtf and ceiling else None
-    if args.py_spy and not quick:
+    if args.profile and not quick:
         step(f"py-spy profile ({args.profile_s:.0f} s)")
         prof = run_pipeline(work, True, extra, py_spy=args.py_spy, profile_s=args.profile_s)
         res["profile"] = {"run": {k: v for k, v in prof.items() if k != "profile"}, "by_process": prof.get("profile", {})}
@@ -957,7 +1003,8 @@ def table(res: dict) -> str:
             continue
         lines += [f"pipeline ({label}): steady RTF {mm(p['steady_rtf'])} x, summary RTF {mm(p['summary_rtf'])} x, "
                   f"start-up {mm(p['startup_s'], '.1f')} s",
-                  f"  tick latency p50 {mm(p['tick_latency_p50_ms'])} ms, p99 {mm(p['tick_latency_p99_ms'])} ms"]
+                  f"  tick latency (observer) p50 {mm(p['tick_latency_p50_ms'])} ms, p99 {mm(p['tick_latency_p99_ms'])} ms; "
+                  f"(sim's own) p50 {mm(p['sim_tick_latency_p50_ms'])} ms, p99 {mm(p['sim_tick_latency_p99_ms'])} ms"]
         for n, q in p["processes"].items():
             lines.append(f"  {n:>11}: {mm(q['cpu_s_per_sim_s'], '.3f')} CPU s / sim s, "
                          f"peak {mm(q['peak_rss_mb'], '.0f')} MB")
@@ -1008,8 +1055,10 @@ def parser() -> argparse.ArgumentParser:
                    help="sim seconds each pipeline run lasts at most (default 20; --quick 10; 0: to the goal)")
     p.add_argument("--realtime-soak", type=float, default=0.0, metavar="SECONDS",
                    help="also run --realtime this long and count late ticks (default off)")
+    p.add_argument("--profile", action="store_true",
+                   help="one more recorded run, each process sampled by py-spy while ticking (about 1 min more)")
     p.add_argument("--py-spy", default=shutil.which("py-spy"), metavar="PATH",
-                   help="py-spy executable: profile one more run per process (default: from PATH)")
+                   help="the py-spy executable for --profile (default: from PATH)")
     p.add_argument("--profile-s", type=float, default=15.0, help="py-spy duration once ticking (default 15)")
     p.add_argument("--echo", default=None, help=argparse.SUPPRESS)
     return p
@@ -1022,8 +1071,9 @@ def main(argv=None) -> int:
     if args.repeats < 1 or args.pipeline_repeats < 1:
         print("zenav bench: --repeats and --pipeline-repeats must be >= 1", file=sys.stderr)
         return 2
-    if args.py_spy and not Path(args.py_spy).exists():
-        print(f"zenav bench: --py-spy {args.py_spy}: no such file", file=sys.stderr)
+    if args.profile and not (args.py_spy and Path(args.py_spy).exists()):
+        print(f"zenav bench: --profile needs py-spy (pip install py-spy, or --py-spy PATH); got {args.py_spy}",
+              file=sys.stderr)
         return 2
     res = run_bench(args)
     args.out.write_text(json.dumps(res, indent=2, default=_jsonable))

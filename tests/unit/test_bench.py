@@ -73,9 +73,10 @@ def test_tick_observer_measures_clock_to_cmd_vel_per_tick():
 def test_profile_summary_ranks_self_and_inclusive_frames(tmp_path):
     raw = tmp_path / "p.pyspy.txt"
     raw.write_text('process 1:"python -m processes.mapper";_loop (common/node.py:10);update (m.py:3);walk (m.py:9) 30\n'
-                   'process 1:"python -m processes.mapper";_loop (common/node.py:10);publish (n.py:5) 10\n')
+                   'process 1:"python -m processes.mapper";_loop (common/node.py:10);publish (n.py:5) 10\n'
+                   'process 1:"python -m processes.mapper";_loop (common/node.py:10);Condition.wait (threading.py:3) 50\n')
     p = bench.profile_summary(raw, cpu_ms_per_tick=4.0)
-    assert p["samples"] == 40
+    assert p["samples"] == 40 and p["waiting_samples"] == 50
     assert p["self_pct"][0][:2] == ["walk (m.py)", 75.0]
     assert p["self_pct"][0][2] == pytest.approx(3.0)
     incl = {f: v for f, v, _ in p["inclusive_pct"]}
@@ -91,7 +92,7 @@ def test_targets_say_by_how_much_a_target_is_missed():
     rtf = t["lockstep pipeline with recording"]
     assert not rtf["met"] and rtf["factor_short"] == pytest.approx(5.0)
     assert t["same"]["met"]
-    assert t["tick latency p99"]["factor_short"] == pytest.approx(2.0)
+    assert t["tick latency p99"]["factor_short"] == pytest.approx(2.0)  # observer: no sim figure
     assert t["pipeline share of the sim-alone ceiling"]["factor_short"] == pytest.approx(2.0)
     assert t["mapper per-scan cost"]["met"]
 
