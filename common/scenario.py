@@ -282,7 +282,7 @@ class Scenario:
     time_limit_s: float = 120.0
     goal_reached_m: float = 0.25  # [m] ground truth within this of the goal counts as reached
     # [m] an intermediate goal is passed once the drive estimate is this close (common/goals.py)
-    waypoint_radius_m: float = 0.3
+    waypoint_radius_m: float = 0.2  # below goal_reached_m: passing a goal counts as reaching it
     robot: RobotParams = field(default_factory=RobotParams)
     sensors: Sensors = field(default_factory=Sensors)
     noise: Noise = field(default_factory=Noise)

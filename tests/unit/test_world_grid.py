@@ -28,7 +28,7 @@ def grid_ray(grid: np.ndarray, x: float, y: float, a: float, max_m: float) -> fl
     return math.inf
 
 
-@pytest.mark.parametrize("name,z", [("default", 0.20), ("forks", 0.20), ("forks", 0.245), ("long", 0.20)])
+@pytest.mark.parametrize("name,z", [("default", 0.20), ("forks", 0.20), ("forks", 0.27), ("long", 0.20)])
 def test_grid_agrees_with_mujoco_ray_casts(name, z):
     s = load(name)
     model, _ = build_model(s)
