@@ -103,7 +103,7 @@ def test_no_plan_exists_through_a_closed_wall():
 
 
 def test_planner_core_keeps_a_clear_plan_and_replans_when_a_new_costmap_blocks_it():
-    pc = core(solve_time_s=0.2)
+    pc = core()
     first = pc.update(costmap([]), GRID, START, GOAL)
     assert (first.status, first.reason) == ("replanned", "no plan")
     assert pc.update(costmap([]), GRID, START, GOAL).status == "ok"
@@ -117,9 +117,11 @@ def test_planner_core_keeps_a_clear_plan_and_replans_when_a_new_costmap_blocks_i
 
 
 def test_planner_core_keeps_the_old_plan_when_replanning_fails():
-    pc = core(solve_time_s=0.2)
-    pc.update(costmap(WALLS_WITH_GAP), GRID, START, GOAL)
+    pc = core()
+    assert pc.update(costmap(WALLS_WITH_GAP), GRID, START, GOAL).status == "replanned"
     old = pc.path.copy()
+    # solve_time_s is a wall-clock cap: short, only for the queries that must fail
+    pc.params = dataclasses.replace(pc.params, solve_time_s=0.2)
     result = pc.update(costmap(WALL_CLOSED), GRID, START, GOAL)
     assert (result.status, result.reason) == ("failed", "plan blocked")
     assert np.array_equal(result.path, old) and np.array_equal(pc.path, old)
