@@ -240,7 +240,7 @@ class PlannerParams:
     replan_off_plan_m: float = 0.3  # [m] the estimate this far from the plan: replan
     check_budget: int = 20000  # validity checks one query may spend (deterministic stop; optimising planners use all)
     solve_time_s: float = 1.0  # [s] wall-clock cap on one query (only a safety net; see planner.py)
-    simplify: bool = True  # shortcut and B-spline smoothing after the planner
+    simplify: bool = True  # vertex reduction (and, for reeds_shepp and dubins, B-spline smoothing) after the planner
     waypoint_spacing_m: float = 0.1
 
 
@@ -252,11 +252,12 @@ class ControllerParams:
     lookahead_m: float = 0.35  # [m] shortest lookahead; it grows with speed up to max_lookahead_m
     lookahead_time_s: float = 0.6  # [s] lookahead = clip(|v| * lookahead_time_s, lookahead_m, max_lookahead_m)
     max_lookahead_m: float = 0.8
-    rotate_in_place_rad: float = 0.6  # heading error to the carrot above which the robot turns on the spot
+    rotate_in_place_rad: float = 0.5  # heading error to the carrot above which the robot turns on the spot
     regulated_min_radius_m: float = 0.9  # [m] curves tighter than this are driven proportionally slower
     min_regulated_speed_mps: float = 0.15  # floor of curvature and proximity regulation
     proximity_clearance_m: float = 0.30  # [m] plan clearance below which speed scales down with it
-    approach_distance_m: float = 0.6  # [m] to the goal (or a cusp), speed scales down with distance
+    approach_distance_m: float = 0.5  # [m] to the goal (or a stop point), speed scales down with distance
+    corner_stop_rad: float = 0.3  # [rad] a plan corner sharper than this is a stop point: stop, turn, go on
     min_approach_speed_mps: float = 0.04
     goal_tolerance_m: float = 0.05
     goal_yaw_tolerance_rad: float = 0.05

@@ -10,8 +10,9 @@ is within goal_tolerance_m and goal_yaw_tolerance_rad of the goal and the robot 
 
 Regulation (each a pure function below, as Nav2 names them): lookahead scales with speed; speed
 scales down on curves tighter than regulated_min_radius_m, where the plan's clearance is below
-proximity_clearance_m, and within approach_distance_m of the goal (or of a Reeds-Shepp cusp, where
-the robot stops and reverses); it turns on the spot when the carrot is more than
+proximity_clearance_m, and within approach_distance_m of the goal or of a stop point: a Reeds-Shepp
+cusp (the robot stops and reverses) or a corner of the plan sharper than corner_stop_rad (it stops
+and turns on the spot there, so corners are not cut); it turns on the spot when the carrot is more than
 rotate_in_place_rad off its heading; the study's acceleration limits bound every command. The guard
 then caps speed so the robot stops guard_stop_gap_m short of the first scan (or 3D) return that
 the footprint, grown by guard_margin_m, would meet along the commanded arc, whatever the plan says.
@@ -30,7 +31,8 @@ from common.geometry import wrap_angle
 from common.goals import GoalSequence
 from common.scenario import ControllerParams, RobotParams
 
-CUSP_REACHED_M = 0.08  # [m] at a cusp this close, the next (opposite-direction) piece starts
+STOP_REACHED_M = 0.05  # [m] at a stop point this close, the next piece starts
+START_ALIGNED_RAD = 0.05  # [rad] a turn on the spot at a piece's start ends this close to its heading
 GUARD_STEP_M = 0.05  # [m] arc-length step of the guard's sweep
 FLOOR_Z_M = 0.05  # [m] 3D returns below this are the floor, not obstacles
 
@@ -122,6 +124,16 @@ def travel_directions(path: np.ndarray) -> np.ndarray:
     return d
 
 
+def stop_points(path: np.ndarray, directions: np.ndarray, corner_rad: float) -> np.ndarray:
+    """Indices of the poses where the robot stops: cusps (the travel direction flips) and corners
+    (the heading turns by more than corner_rad from one pose to the next; it turns on the spot)."""
+    if len(path) < 3:
+        return np.zeros(0, dtype=np.int64)
+    flip = directions[1:] != directions[:-1]
+    turn = np.abs(wrap_angle(np.diff(path[:, 2])))[:-1] > corner_rad  # [j]: at pose j + 1 (not the goal yaw)
+    return np.nonzero(flip | turn)[0].astype(np.int64) + 1
+
+
 class ControllerCore:
     def __init__(self, params: ControllerParams, robot: RobotParams):
         self.params, self.robot = params, robot
@@ -130,6 +142,9 @@ class ControllerCore:
         self.progress = 0  # index of the closest plan point; only moves forward along one plan
         self.plan_id = None
         self.directions = np.zeros(0)
+        self.stops = np.zeros(0, dtype=np.int64)  # plan indices where the robot stops: cusps, corners
+        self.piece_start = False  # at the start of a piece: first turn to its heading if far off it
+        self.turning = False
         self.arrived = False
         self.aligning = False
         self.obstacles = np.zeros((0, 2))  # base-frame points the guard steers clear of
@@ -162,16 +177,21 @@ class ControllerCore:
         xy = plan[:, :2]
         # the piece up to the next cusp (the whole plan unless it reverses somewhere)
         d = self.directions
-        i0 = min(self.progress, len(d) - 1)
-        change = np.nonzero(d[i0:] != d[i0])[0]
-        end = i0 + int(change[0]) if len(change) else len(xy) - 1
-        if end < len(xy) - 1 and np.hypot(*(xy[end] - (x, y))) < CUSP_REACHED_M and abs(self.v) < 0.05:
-            self.progress = end
+        later = self.stops[self.stops > self.progress]
+        end = int(later[0]) if len(later) else len(xy) - 1
+        if end < len(xy) - 1 and np.hypot(*(xy[end] - (x, y))) < STOP_REACHED_M:
+            self.progress, self.piece_start = end, True
             return self.step(pose, plan, goal)
         window = xy[self.progress:min(self.progress + 60, end + 1)]
         self.progress += int(np.argmin(np.linalg.norm(window - (x, y), axis=1)))
         sign = float(d[min(self.progress, len(d) - 1)])
         heading = yaw if sign > 0 else wrap_angle(yaw + math.pi)
+        if self.piece_start:  # a piece (a new plan, or after a stop point) starts with its heading
+            err = wrap_angle(plan[min(self.progress, len(d) - 1), 2] - yaw)
+            if abs(err) > p.corner_stop_rad or (self.turning and abs(err) > START_ALIGNED_RAD):
+                self.turning = True
+                return self._limited(0.0, self._turn_rate(err), "rotate")
+            self.piece_start = self.turning = False
         lookahead = lookahead_distance(self.v, p)
         piece = xy[:end + 1]
         target = lookahead_point(piece, self.progress, lookahead)
@@ -197,15 +217,13 @@ class ControllerCore:
         key = (len(plan), float(plan[-1, 0]), float(plan[-1, 1]), float(plan[0, 0]), float(plan[0, 1]))
         if key != self.plan_id:
             self.plan_id, self.progress = key, 0
+            self.piece_start, self.turning = True, False
             self.directions = travel_directions(plan)
+            self.stops = stop_points(plan, self.directions, self.params.corner_stop_rad)
 
     def _on_last_piece(self) -> bool:
-        """No cusp left between the progress point and the end of the plan (or no plan)."""
-        d = self.directions
-        if not len(d):
-            return True
-        i = min(self.progress, len(d) - 1)
-        return not bool((d[i:] != d[i]).any())
+        """No stop point left between the progress point and the end of the plan (or no plan)."""
+        return not bool((self.stops > self.progress).any())
 
     def brake(self) -> Command:
         """Decelerate to a stop within the limits (no usable estimate this tick)."""

@@ -16,9 +16,9 @@ replaced). Clearance is preferred, not only required: each query first asks for
 2.0.1 nanobind bindings do not dispatch a Python override of StateCostIntegralObjective.stateCost,
 checked: the override is never called, so a costmap cost objective cannot be written in Python.)
 
-Motion models (`planner.motion_model`): se2 (the Nova Carter turns on the spot: the plan is
-driven as its x-y curve with the heading along it, and that drive, including the turns on the spot
-at start and end, is checked again before it is accepted), reeds_shepp and dubins (OMPL's curves
+Motion models (`planner.motion_model`): se2 (the Nova Carter turns on the spot: the plan is a
+polyline driven with the heading along each segment and turns on the spot at its corners, start
+and end; that drive is checked again, pose by pose and turn by turn, before it is accepted), reeds_shepp and dubins (OMPL's curves
 with `turning_radius_m`; reeds_shepp reverses at cusps). Planners: rrtconnect (first solution),
 rrtstar, informedrrtstar, bitstar (optimising, path length), astar (the study's grid A*, a baseline).
 
@@ -29,7 +29,9 @@ time-dependent: `solve_time_s` is a wall-clock cap that only ends a query that w
 
 Replans when there is no plan, the goal changed, the rest of the plan is within
 `blocked_clearance_m` of a lethal cell on the new costmap, or the estimate is more than
-`replan_off_plan_m` off the plan; the old plan is kept until a new one exists.
+`replan_off_plan_m` off the plan; the old plan is kept until a new one exists. A robot on the move
+keeps the stretch of the old plan it cannot stop before (blocked or new goal): the new plan starts
+where that stretch ends, so a replan never asks for a turn the robot is too fast to make.
 """
 
 from __future__ import annotations
@@ -48,6 +50,8 @@ from common.scenario import PlannerParams, RobotParams
 
 END_RELAX_M = 0.5  # [m] within this of the start (or goal) a state only has to be collision-free
 END_MIN_CLEARANCE_M = 0.02  # [m] what "collision-free" keeps near the ends
+COMMIT_TIME_S = 0.15  # [s] the plan reaches the controller 3 ticks late, and the robot reacts
+COMMIT_MARGIN_M = 0.1  # [m]
 _SEEDED = False  # OMPL's global seed can only be set before its first random number
 
 
@@ -107,9 +111,10 @@ class PlannerCore:
                              self.robot.width_m)
 
     def update(self, cost: np.ndarray, grid: GridSpec, pose: tuple[float, float, float],
-               goal: tuple[float, float, float]) -> PlanResult:
-        """One plan tick: cost (H, W) int8 costmap, pose and goal (x, y, yaw)."""
+               goal: tuple[float, float, float], v: float = 0.0) -> PlanResult:
+        """One plan tick: cost (H, W) int8 costmap, pose and goal (x, y, yaw), speed v [m/s]."""
         fp = self.footprint(cost, grid)
+        i = 0
         reason = ""
         if self.path is None:
             reason = "no plan"
@@ -126,13 +131,36 @@ class PlannerCore:
                     reason = "plan blocked"
         if not reason:
             return PlanResult(self.path, "ok")
-        path, info = plan_path(fp, pose, goal, self.params)
+        head = self._committed(fp, i, v) if reason in ("plan blocked", "new goal") else None
+        start = pose if head is None else tuple(head[-1, :3])
+        path, info = plan_path(fp, start, goal, self.params)
+        if path is None and head is not None:  # the kept stretch may be what fails: plan from the pose
+            head = None
+            path, info = plan_path(fp, pose, goal, self.params)
         self.plans += 1
         if path is None:
             self.failures += 1
             return PlanResult(self.path, "failed", reason, info)
+        if head is not None:
+            path = np.vstack((head[:-1], path))
         self.path, self.goal = path, goal
         return PlanResult(path, "replanned", reason, info)
+
+    def _committed(self, fp: GridFootprint, i: int, v: float) -> np.ndarray | None:
+        """The stretch of the current plan from index i that the robot, at speed v, drives anyway
+        before it could stop (braking at half the limit, plus the plan's 3-tick delivery and a
+        margin); None when standing still or when that stretch is no longer clear."""
+        if self.path is None or abs(v) < 0.05:
+            return None
+        reach = v * v / self.robot.max_linear_decel_mps2 + abs(v) * COMMIT_TIME_S + COMMIT_MARGIN_M
+        xy = self.path[i:, :2]
+        along = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))))
+        k = int(np.searchsorted(along, reach))
+        if k >= len(xy) - 1:
+            return None
+        head = self.path[i:i + k + 1].copy()
+        head[:, 3] = fp.clearances(head[:, :3])
+        return head if head[:, 3].min() >= self.params.blocked_clearance_m else None
 
 
 def plan_path(fp: GridFootprint, start, goal, params: PlannerParams) -> tuple[np.ndarray | None, dict]:
@@ -155,22 +183,54 @@ def _end_need(fp: GridFootprint, pose, need: float) -> float:
     return need if fp.clearance(*pose) >= need else END_MIN_CLEARANCE_M
 
 
+def _required(fp: GridFootprint, xy: np.ndarray, start, goal, need: float) -> np.ndarray:
+    """(N,) clearance [m] poses at xy must keep: `need`, relaxed near an end that has less itself."""
+    required = np.full(len(xy), need)
+    for end in (start, goal):
+        near = np.linalg.norm(xy - np.asarray(end[:2]), axis=1) < END_RELAX_M
+        required[near] = np.minimum(required[near], _end_need(fp, end, need))
+    return required
+
+
+def _segment_ok(fp: GridFootprint, a: np.ndarray, b: np.ndarray, start, goal, need: float, spacing: float) -> bool:
+    n = max(1, int(math.ceil(np.linalg.norm(b - a) / spacing)))
+    xy = a + (np.arange(n + 1)[:, None] / n) * (b - a)
+    yaw = math.atan2(b[1] - a[1], b[0] - a[0])
+    poses = np.column_stack((xy, np.full(n + 1, yaw)))
+    return bool((fp.clearances(poses) >= _required(fp, xy, start, goal, need) - 1e-9).all())
+
+
+def shortcut(fp: GridFootprint, xy: np.ndarray, start, goal, need: float, spacing: float) -> np.ndarray:
+    """Greedy string pulling of an (M, 2) polyline: from each kept vertex, straight to the farthest
+    vertex the footprint (heading along the segment) can reach keeping `need`."""
+    keep = [0]
+    i = 0
+    while i < len(xy) - 1:
+        j = len(xy) - 1
+        while j > i + 1 and not _segment_ok(fp, xy[i], xy[j], start, goal, need, spacing):
+            j -= 1
+        keep.append(j)
+        i = j
+    return xy[keep]
+
+
 def drivable(fp: GridFootprint, xy: np.ndarray, start, goal, params: PlannerParams,
              need: float) -> np.ndarray | None:
-    """An x-y curve as the robot drives it (heading along the curve, turns on the spot at start and
-    end), checked with the footprint; (N, 4) with clearance, or None where it is not drivable."""
+    """An x-y polyline as the robot drives it (heading along each segment, turns on the spot at the
+    start, the corners and the goal), shortcut, then checked with the footprint; (N, 4) with
+    clearance, or None where it is not drivable."""
+    if params.simplify:
+        xy = shortcut(fp, xy, start, goal, need, params.waypoint_spacing_m)
     xy = resample(xy, params.waypoint_spacing_m)
     yaw = tangent_yaws(xy, start[2], goal[2])
     poses = np.column_stack((xy, yaw))
-    checks = np.vstack((turn_poses(xy[0, 0], xy[0, 1], start[2], yaw[0]), poses,
-                        turn_poses(xy[-1, 0], xy[-1, 1], yaw[-1], goal[2])))
-    clear = fp.clearances(checks)
-    d0 = np.linalg.norm(checks[:, :2] - np.asarray(start[:2]), axis=1)
-    d1 = np.linalg.norm(checks[:, :2] - np.asarray(goal[:2]), axis=1)
-    required = np.full(len(checks), need)
-    required[d0 < END_RELAX_M] = _end_need(fp, start, need)
-    required[d1 < END_RELAX_M] = np.minimum(required[d1 < END_RELAX_M], _end_need(fp, goal, need))
-    if (clear < required - 1e-9).any():
+    # the turns on the spot: at the start, at every corner, at the goal
+    turns = [turn_poses(xy[0, 0], xy[0, 1], start[2], yaw[0])]
+    for i in np.nonzero(np.abs(wrap_angle(np.diff(yaw))) > 1e-3)[0] + 1:
+        turns.append(turn_poses(xy[i, 0], xy[i, 1], yaw[i - 1], yaw[i]))
+    turns.append(turn_poses(xy[-1, 0], xy[-1, 1], yaw[-1], goal[2]))
+    checks = np.vstack([poses] + turns)
+    if (fp.clearances(checks) < _required(fp, checks[:, :2], start, goal, need) - 1e-9).any():
         return None
     poses[-1, 2] = goal[2]
     return np.column_stack((poses, fp.clearances(poses)))
@@ -241,11 +301,10 @@ def ompl_plan(fp: GridFootprint, start, goal, params: PlannerParams, need: float
             if params.simplify:
                 simplifier = og.PathSimplifier(si)
                 simplifier.reduceVertices(path)
-                info["reduce_checks"] = checks[0]
-                if model == "se2":
+                if model != "se2":  # se2 keeps its corners: the robot turns on the spot there
                     simplifier.smoothBSpline(path, 3)
-            n = max(2, int(math.ceil(path.length() / params.waypoint_spacing_m * 2)))
-            path.interpolate(n)
+            if model != "se2":  # se2's segments are straight in x-y: its vertices are enough
+                path.interpolate(max(2, int(math.ceil(path.length() / params.waypoint_spacing_m * 2))))
             states = np.array([[path.getState(i).getX(), path.getState(i).getY(), path.getState(i).getYaw()]
                                for i in range(path.getStateCount())])
             out = states
@@ -340,15 +399,24 @@ class Shell:
         from common.clock import tick_to_ns
         from common.errors import MessageRejected
 
+        def current_plan():
+            # the plan is due every planner tick (the controller waits for it), even when there is
+            # nothing to plan with: a process that joined mid-run has no costmap from before it
+            path = self.core.path if self.core.path is not None else np.zeros((0, 4))
+            return [("plan", messages.path_with_z(tick_to_ns(tick), path))]
+
+        if "costmap" not in inputs:
+            return current_plan()
         try:
             pose = tuple(messages.odometry_state(inputs[self.estimate])[:3])
             goal = self.goals.update(tick, pose)
             cost = messages.grid_array(inputs["costmap"])
         except MessageRejected as exc:
             self.ctx.drops.drop("inputs", str(exc))
-            return []
+            return current_plan()
         t0 = time.perf_counter()
-        result = self.core.update(cost, GridSpec.of_message(inputs["costmap"]), pose, goal)
+        v = float(messages.odometry_state(inputs[self.estimate])[3])
+        result = self.core.update(cost, GridSpec.of_message(inputs["costmap"]), pose, goal, v)
         if result.status != "ok":
             stats = self.ctx.stats
             stats["planning_time_s"].append(time.perf_counter() - t0)
