@@ -161,7 +161,7 @@ def field_diff(a, b, tol: float = 0.0, path: str = "") -> FieldDiff | None:
 class Divergence:
     topic: str
     tick: int
-    what: str  # "payload", "missing in B", "extra in B", "count"
+    what: str  # "payload", "missing in {b}", "extra in {b} (not in {a})"
     field: FieldDiff | None = None
 
     def line(self, a_name: str = "recorded", b_name: str = "replayed") -> str:
@@ -169,7 +169,7 @@ class Divergence:
         if self.field is not None:
             return (f"{head}: field {self.field.path}: {a_name} {self.field.a!r} vs "
                     f"{b_name} {self.field.b!r}")
-        return f"{head}: {self.what}"
+        return f"{head}: {self.what.format(a=a_name, b=b_name)}"
 
 
 @dataclass
@@ -199,11 +199,11 @@ def compare_topic(name: str, msgtype: str, a: dict[int, list[bytes]], b: dict[in
         for i in range(max(len(ra), len(rb))):
             if i >= len(rb):
                 rep.missing += 1
-                rep.first = rep.first or Divergence(name, k, "missing in replay")
+                rep.first = rep.first or Divergence(name, k, "missing in {b}")
                 continue
             if i >= len(ra):
                 rep.extra += 1
-                rep.first = rep.first or Divergence(name, k, "extra in replay (not recorded)")
+                rep.first = rep.first or Divergence(name, k, "extra in {b} (not in {a})")
                 continue
             rep.compared += 1
             if ra[i] == rb[i]:

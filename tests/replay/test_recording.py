@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
-
 import numpy as np
 
 from common import messages
@@ -14,7 +12,6 @@ from common.recording import compare_topic, field_diff, first_divergence, to_tom
 from common.scenario import Scenario, load
 
 ODOM = "nav_msgs/msg/Odometry"
-GOLDEN = Path(__file__).resolve().parents[2] / "recordings" / "golden"
 
 
 def odom(x: float, cov0: float = 0.0):
@@ -52,7 +49,7 @@ def test_compare_topic_counts_identical_missing_and_extra_and_keeps_the_first():
     changed[7] = [encode(odom(7.0), ODOM)]
     rep = compare_topic("odom", ODOM, raw, changed, last_tick=10)
     assert (rep.compared, rep.identical, rep.missing, rep.extra) == (4, 3, 1, 1)
-    assert rep.first.tick == 1 and rep.first.what == "missing in replay"
+    assert rep.first.tick == 1 and rep.first.line().endswith("missing in replayed")
     later = compare_topic("x", ODOM, {3: raw[3]}, {3: changed[3]})
     assert first_divergence([later, rep]).tick == 1
     assert "field pose.pose.position.x: recorded 3.0 vs replayed 99.0" in later.first.line()
@@ -66,7 +63,10 @@ def test_topic_hash_changes_with_a_byte_or_a_tick():
 
 
 def test_a_recorded_scenario_written_as_toml_loads_back_equal(tmp_path):
-    data = json.loads(next(GOLDEN.glob("*/scenario.json")).read_text())
+    from common.config import to_dict
+
+    # what the supervisor writes as scenario.json, with overrides that exercise nested tables
+    data = json.loads(json.dumps(to_dict(load("default", {"seed": 5, "ekf.q_v_m2ps3": 3.5}))))
     data.pop("source")
     path = tmp_path / "scenario.toml"
     path.write_text(to_toml(data))
