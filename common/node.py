@@ -316,7 +316,7 @@ def run_process(name: str, doc: str, make_shell, argv=None) -> int:
     """main() of estimator, mapper, planner and controller."""
     sys.setswitchinterval(5e-4)  # let zenoh callback threads in while the main thread computes
     ctx, mcap, stop = open_context(name, doc, argv)
-    inputs = inputs_of(name, ctx.args.drive_with)
+    inputs = inputs_of(name, ctx.args.drive_with, points=ctx.scenario.sensors.lidar3d is not None)
     inbox = Inbox(name, inputs, ctx.args.realtime, ctx.drops)
     try:
         shell = make_shell(ctx)

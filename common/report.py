@@ -105,5 +105,7 @@ def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: f
     summary["process_stats"] = stats
     from common.footprint import navigation_figures  # clearance, planning time, replans (issue 6)
     summary["navigation"] = navigation_figures(scenario, gt[drive, :3], stats.get("planner", {}))
+    from common.mapquality import map_summary  # the map against ground truth, forks (issue 5)
+    summary["map"] = map_summary(out, scenario, namespace)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary

@@ -222,6 +222,19 @@ class MapperParams:
     occupied_threshold: float = 0.65  # probability above which a cell is lethal
     inflation_radius_m: float = 0.9
     cost_scaling: float = 5.0  # [1/m] exp decay of cost beyond the inscribed radius
+    # [m] a return's end point is pushed this far on along its ray, so a hit on a face marks the
+    # cell behind the face (the obstacle's), not the free one in front; half a cell
+    hit_offset_m: float = 0.025
+    floor_clearance_m: float = 0.05  # [m] 3D returns below this height are the floor: ignored
+    voxel_height_m: float = 0.05  # [m] height of one slice of the 3D voxel layer
+    # scan-to-map matching (processes/mapper.py MapperCore._matched): each scan's pose is searched
+    # within these windows of the estimate plus the correction so far; match_window_m = 0: off
+    match_window_m: float = 0.06
+    match_window_rad: float = 0.01
+    match_max_returns: int = 120  # returns scored, evenly picked
+    match_min_returns: int = 30  # fewer returns than this: no matching
+    match_min_support: float = 0.3  # share of returns that must land on known obstacles
+    match_gain: float = 0.5  # share of each scan's best fit taken into the correction
 
 
 @dataclass(frozen=True)

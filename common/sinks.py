@@ -89,6 +89,10 @@ class RerunSink:
     def points(self, entity: str, xyz, radii=0.03, colors=None, labels=None) -> None:
         self.log(entity, rr.Points3D(xyz, radii=radii, colors=colors, labels=labels))
 
+    def points2d(self, entity: str, xy, radii=1.0, colors=None) -> None:
+        """2D points, e.g. a scan in a map image's pixel coordinates, drawn over that image."""
+        self.log(entity, rr.Points2D(xy, radii=radii, colors=colors))
+
     def path(self, entity: str, xyz, color=(255, 200, 0), radius=0.03) -> None:
         self.log(entity, rr.LineStrips3D([xyz], colors=[color], radii=radius))
 

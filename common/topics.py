@@ -90,8 +90,9 @@ class Input:
     latched: bool = False  # on-change input needed once before the first tick, then kept
 
 
-def inputs_of(process: str, drive_with: str = "ekf") -> list[Input]:
-    """The static schedule: what `process` must hold before it handles a tick."""
+def inputs_of(process: str, drive_with: str = "ekf", points: bool = False) -> list[Input]:
+    """The static schedule: what `process` must hold before it handles a tick. `points`: a 3D
+    LiDAR is fitted (the sim publishes `points`), so the mapper waits for it too."""
     if drive_with not in ESTIMATE_MODES:
         raise ConfigError(f"--drive-with {drive_with!r}: expected one of {', '.join(ESTIMATE_MODES)}")
     estimate = f"estimate/{drive_with}"
@@ -100,7 +101,7 @@ def inputs_of(process: str, drive_with: str = "ekf") -> list[Input]:
         "sim": [Input("cmd_vel")],
         # cmd_vel of tick k-1 is what the robot executed between k-1 and k (dead reckoning).
         "estimator": [Input("clock"), Input("odom"), Input("imu"), Input("cmd_vel", lag=1)],
-        "mapper": [Input("clock"), Input("scan"), Input(estimate)],
+        "mapper": [Input("clock"), Input("scan"), Input(estimate)] + ([Input("points")] if points else []),
         "planner": [Input("clock"), Input("costmap", lag=lag), Input(estimate),
                     Input("goal_pose", latched=True)],
         # scan: the controller's collision guard
