@@ -34,6 +34,7 @@ from common.topics import (DEFAULT_NAMESPACE, ESTIMATE_MODES, PROCESSES, SUPERVI
 
 READY_PREFIX = "ready"
 FUTURE_WINDOW_TICKS = 600  # a stamp this far ahead of the tick being handled is bogus
+GIVE_UP_AFTER_S = 1.0  # [s] wall: an overtaken tick is handled without what is still missing
 
 
 def parse_set(items: list[str]) -> dict[str, object]:
@@ -73,7 +74,13 @@ def process_parser(name: str, doc: str) -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="run folder for this process's recording")
     p.add_argument("--recording-id", default="zenav", help="the run's shared Rerun recording id")
     p.add_argument("--no-record", action="store_true", help="write no MCAP/Rerun output")
+    p.add_argument("--instance", type=int, default=0,
+                   help="restart count: instance N > 0 records to <name>.N.mcap/.rrd")
     return p
+
+
+def record_stem(name: str, instance: int) -> str:
+    return name if instance == 0 else f"{name}.{instance}"
 
 
 class RateLimitedLog:
@@ -122,6 +129,8 @@ class Inbox:
         self._latched: dict[str, object] = {}
         self._latest: dict[str, tuple[int, object]] = {}
         self.first_tick: int | None = None  # the tick this process joined at (its first clock)
+        self._newest_clock = -1
+        self._waiting_since: tuple[int, float] = (-1, 0.0)
         self.next_tick = 0  # every tick below this one is handled
         self.last_handled = -1
         self._resend = False
@@ -159,6 +168,8 @@ class Inbox:
             if not TOPICS[topic_name].due(tick):
                 self.drops.drop(topic_name, f"stamp of tick {tick} is off its schedule")
                 return
+            if topic_name == "clock":
+                self._newest_clock = max(self._newest_clock, tick)
             if self.first_tick is None and topic_name == "clock":
                 # the first clock fixes where this process joins the run: 0 at a fresh start, the
                 # current tick after a restart (the sim re-sends the tick it is waiting on)
@@ -184,17 +195,33 @@ class Inbox:
             return self.first_tick
 
     def take(self, tick: int, timeout_s: float) -> dict | None:
-        """The inputs of `tick` once all are held (lockstep), else None after `timeout_s`."""
+        """The inputs of `tick` once all are held (lockstep), else None after `timeout_s`.
+
+        When the sim has already moved past `tick` (it gave up waiting, so a producer died) and the
+        inputs have been incomplete for GIVE_UP_AFTER_S, the tick is handed over with what is held
+        and the missing names under "_missing": a dead producer never stalls its consumers.
+        """
         needed = due_inputs(self.inputs, tick, since=self.first_tick or 0)
         latched = [i.topic for i in self.inputs if i.latched]
         with self._cv:
-            ready = self._cv.wait_for(
-                lambda: all((n, tick) in self._held for n in needed)
-                and all(n in self._latched for n in latched), timeout_s)
+            if self._waiting_since[0] != tick:
+                self._waiting_since = (tick, time.monotonic())
+
+            def complete() -> bool:
+                return all((n, tick) in self._held for n in needed) and all(n in self._latched for n in latched)
+
+            ready = self._cv.wait_for(complete, timeout_s)
+            missing = []
             if not ready:
-                return None
-            out = {n: self._held.pop((n, tick)) for n in needed}
-            out.update({n: self._latched[n] for n in latched})
+                overtaken = self._newest_clock > tick
+                if not overtaken or time.monotonic() - self._waiting_since[1] < GIVE_UP_AFTER_S:
+                    return None
+                missing = [n for n in needed if (n, tick) not in self._held]
+                missing += [n for n in latched if n not in self._latched]
+            out = {n: self._held.pop((n, tick)) for n in needed if (n, tick) in self._held}
+            out.update({n: self._latched[n] for n in latched if n in self._latched})
+            if missing:
+                out["_missing"] = missing
             for key in [k for k in self._held if k[1] <= tick]:
                 del self._held[key]
             self.last_handled = tick
@@ -306,8 +333,9 @@ def open_context(name: str, doc: str, argv) -> tuple[Context, object, threading.
         print(f"zenav {name}: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
     record = args.out is not None and not args.no_record
-    mcap = McapSink(args.out / f"{name}.mcap") if record else NullMcap()
-    rerun = RerunSink(args.out / f"{name}.rrd", args.recording_id) if record else NullRerun()
+    stem = record_stem(name, args.instance)
+    mcap = McapSink(args.out / f"{stem}.mcap") if record else NullMcap()
+    rerun = RerunSink(args.out / f"{stem}.rrd", args.recording_id) if record else NullRerun()
     ctx = Context(name, args, scenario, bus, rerun, log, RateLimitedLog(log))
     return ctx, mcap, stop_on_signals()
 
@@ -357,6 +385,14 @@ def _loop(name, ctx, shell, inbox, outbox, stop) -> None:
                 if inbox.take_resend_request():
                     resent += outbox.resend()
                 continue
+        missing = inputs.pop("_missing", [])
+        if missing:
+            ctx.drops.drop("ticks", f"tick {tick} overtaken without {', '.join(missing)}")
+            # an input of this very tick is gone: nothing sound to compute; a lagged one (published
+            # before this process joined, or by a producer that died) the shell does without
+            if any(i.topic in missing and i.lag == 0 and not i.latched for i in inbox.inputs):
+                tick += 1
+                continue
         ns = tick_to_ns(tick)
         ctx.rerun.set_tick(tick)
         outbox.new_tick()
@@ -372,7 +408,8 @@ def _write_stats(ctx: Context, published: int) -> None:
         ctx.log.warning("dropped inputs: %s", ctx.drops.counts)
     out = ctx.args.out
     if out is not None and not ctx.args.no_record:
-        (out / f"{ctx.name}.stats.json").write_text(json.dumps(ctx.stats, indent=2, sort_keys=True))
+        stem = record_stem(ctx.name, ctx.args.instance)
+        (out / f"{stem}.stats.json").write_text(json.dumps(ctx.stats, indent=2, sort_keys=True))
 
 
 __all__ = ["Context", "Inbox", "Outbox", "run_process", "open_context", "mesh_barrier", "HEALTH_PREFIX"]

@@ -10,16 +10,24 @@ import numpy as np
 from common import messages
 from common.clock import CLOCK_HZ, ns_to_tick
 from common.codec import decode
+from common.goals import goals_visited
 from common.metrics import estimation_errors, path_metrics, write_tum
 from common.sinks import log_series, read_mcap
 from common.topics import ESTIMATE_MODES, TOPICS
 
 
+def instance_files(mcap: Path) -> list[Path]:
+    """A process's MCAP and those of its restarted instances (`estimator.mcap`, `estimator.1.mcap`,
+    ...), in the order they ran."""
+    more = sorted(mcap.parent.glob(f"{mcap.stem}.*.mcap"), key=lambda p: int(p.suffixes[-2][1:]))
+    return ([mcap] if mcap.exists() else []) + more
+
+
 def read_states(mcap: Path, topic_name: str, namespace: str) -> tuple[np.ndarray, np.ndarray]:
     """(ticks, (N, 5) states) of an Odometry topic in one process's MCAP."""
     ticks, states = [], []
-    if mcap.exists():
-        for _, msgtype, log_ns, raw in read_mcap(mcap, [f"/{namespace}/{topic_name}"]):
+    for path in instance_files(mcap):
+        for _, msgtype, log_ns, raw in read_mcap(path, [f"/{namespace}/{topic_name}"]):
             ticks.append(ns_to_tick(log_ns))
             states.append(messages.odometry_state(decode(raw, msgtype)))
     return np.array(ticks, dtype=np.int64), np.array(states).reshape(-1, 5)
@@ -29,8 +37,8 @@ def read_plans(mcap: Path, namespace: str) -> list[tuple[int, np.ndarray]]:
     """(first tick, path) for each distinct non-empty plan, in order."""
     plans: list[tuple[int, np.ndarray]] = []
     last = None
-    if mcap.exists():
-        for _, msgtype, log_ns, raw in read_mcap(mcap, [f"/{namespace}/plan"]):
+    for path in instance_files(mcap):
+        for _, msgtype, log_ns, raw in read_mcap(path, [f"/{namespace}/plan"]):
             path = messages.path_xyyaw(decode(raw, msgtype))
             if len(path) and (last is None or path.shape != last.shape or not np.array_equal(path, last)):
                 plans.append((ns_to_tick(log_ns), path))
@@ -52,7 +60,7 @@ def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: f
     events = read_events(out, namespace)
     collisions = [e for e in events if e["kind"] == "collision"]
     arrived = next((e for e in events if e["kind"] == "arrived"), None)
-    goal = scenario.goal_poses[0]
+    goal = scenario.goal_poses[-1]
     sim_time = float(gt_ticks[-1] / CLOCK_HZ) if len(gt_ticks) else 0.0
     end_tick = ns_to_tick(arrived["t_ns"]) if arrived else (int(gt_ticks[-1]) if len(gt_ticks) else 0)
     reached = False
@@ -89,6 +97,7 @@ def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: f
         "seed": scenario.seed,
         "drive_with": drive_with,
         "reached_goal": reached,
+        "goals_visited": goals_visited(scenario.goal_poses, gt[gt_ticks <= end_tick, :2], scenario.goal_reached_m),
         "collisions": len(collisions),
         "collided_with": sorted({e.get("body", "?") for e in collisions}),
         "sim_time_s": sim_time,

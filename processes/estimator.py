@@ -161,6 +161,12 @@ class EstimatorCore:
         self.odom_only = self.start[:5].copy()
         self.started = False
 
+    def _Q_pose(self, v: float) -> np.ndarray:
+        """Pose noise of a step: a floor per second plus a part per metre driven (slip and wheel
+        radius errors grow with distance, not with time)."""
+        q_xy = self.params.q_xy_per_m_m2pm * abs(v) * DT_S
+        return self.Q_pose * DT_S + np.diag([q_xy, q_xy, 0, 0, 0, 0])
+
     def R_odom_rates(self, v_measured: float, w_measured: float) -> np.ndarray:
         """Odometry's (v, w) noise. Its yaw rate errs in proportion to the yaw rate (scrub and slip
         while turning) and to the speed (unequal wheel radii), and is exact at rest, where it pins
@@ -195,7 +201,7 @@ class EstimatorCore:
             if gyro_z is not None:
                 fused["gyro"] = self._fuse("gyro", np.array([gyro_z]), H_GYRO, self.R_gyro, report)
             F = unicycle_jacobian(self.ekf.x, DT_S)
-            self.ekf.predict(lambda x: unicycle(x, DT_S), F, self.Q_pose * DT_S)
+            self.ekf.predict(lambda x: unicycle(x, DT_S), F, self._Q_pose(self.ekf.x[V]))
             if self.params.odom_mode == "pose" and odom is not None and fused["odom"]:
                 self._fuse("odom", odom[:3], H_POSE, self.R_pose, report, angle_rows=(2,))
         else:
@@ -260,6 +266,7 @@ class Shell:
         self.ctx = ctx
         self.core = EstimatorCore(ctx.scenario.ekf, ctx.scenario.start_pose)
         self.last_tick = {"odom": -1, "imu": -1}
+        self.fresh = True
 
     def _input(self, inputs: dict, name: str, tick: int, convert):
         """A message of this tick converted, or None (absent, repeated, unusable: counted, logged)."""
@@ -289,6 +296,12 @@ class Shell:
         odom = self._input(inputs, "odom", tick, messages.odometry_state)
         gyro = self._input(inputs, "imu", tick, messages.imu_gyro_z)
         cmd = self._input(inputs, "cmd_vel", tick, messages.twist_vw)
+        if self.fresh and tick > 0 and odom is not None:
+            # restarted mid-run: the start pose is stale; the latest odometry is the best we have
+            self.core = EstimatorCore(self.ctx.scenario.ekf, tuple(odom[:3]))
+            self.ctx.log.warning("joined at tick %d: re-initialised every estimate from the latest "
+                                 "odometry (%.2f, %.2f, %.2f)", tick, *odom[:3])
+        self.fresh = False
         states, report = self.core.step(odom, gyro, cmd)
         log = self.ctx.log
         for sensor in report.rejected:

@@ -39,6 +39,11 @@ from common.sinks import McapSink, NullMcap, NullRerun, RerunSink, blueprint
 from common.topics import PROCESSES, SUPERVISOR, TOPICS
 
 STOP_GRACE_S = 10.0  # [s] wall a process gets to finish its recording after SIGINT
+# A crashed process downstream of the sim is restarted and rejoins the run at the current tick;
+# the sim owns the physics, so the run cannot outlive it.
+RESTARTABLE = ("estimator", "mapper", "planner", "controller")
+MAX_RESTARTS = 3
+RESTART_BACKOFF_S = 0.5  # [s] before the first restart, doubling after each
 READY_TIMEOUT_S = 60.0
 
 
@@ -68,6 +73,7 @@ class Monitor:
         self.gt: tuple[int, np.ndarray] | None = None
         self.drops = RateLimitedLog(log)
         self.alive: set[str] = set()
+        self.ready: set[str] = set()
         self.vanished: list[str] = []
 
     def on_event(self, raw: bytes) -> None:
@@ -90,6 +96,10 @@ class Monitor:
             return
         with self.lock:
             self.gt = (messages.stamp_ns(msg), state)
+
+    def on_ready(self, name: str, ready: bool) -> None:
+        with self.lock:
+            (self.ready.add if ready else self.ready.discard)(name)
 
     def on_alive(self, name: str, alive: bool) -> None:
         with self.lock:
@@ -119,6 +129,9 @@ def run(argv=None) -> int:
         print(f"zenav run: {exc}", file=sys.stderr)
         return 2
     rid = f"{run_id}-{os.getpid()}"
+    # Until the run ends cleanly the summary says it was interrupted: a SIGKILL leaves this behind.
+    (out / "summary.json").write_text(json.dumps({"outcome": "running", "interrupted": True,
+                                                  "reached_goal": False, "scenario": scenario.name}))
     mcap = NullMcap() if args.no_record else McapSink(out / "supervisor.mcap")
     rerun = NullRerun() if args.no_record else RerunSink(out / "supervisor.rrd", rid, blueprint=blueprint())
     monitor = None
@@ -159,16 +172,22 @@ def run(argv=None) -> int:
         goal_pub.put(payload)
         mcap.write(f"/{bus.key('goal_pose')}", TOPICS["goal_pose"].msgtype, payload, tick_to_ns(0))
         rerun.set_tick(0)
-        rerun.points("world/goal", [[goal[0], goal[1], 0.05]], radii=0.12, colors=[[0, 220, 0]])
-        outcome = _watch(args, scenario, monitor, procs, stop, wall0, log)
+        rerun.points("world/goal", [[g[0], g[1], 0.05] for g in scenario.goal_poses], radii=0.12, colors=[[0, 220, 0]])
+        bus.watch_alive(monitor.on_ready, READY_PREFIX)
+        outcome = _watch(args, scenario, monitor, procs, stop, wall0, log,
+                         lambda name, n: _spawn(name, args, scenario.source, connect, out, rid, n),
+                         lambda: goal_pub.put(payload))
         if interrupted.is_set():
             outcome = "interrupted"
     finally:
         _stop_all(procs, log)
         mcap.close()
         wall = time.monotonic() - wall0
+        recovered = _recover_unfinished(out, log)
         try:
             summary = summarize(out, scenario, args.drive_with, outcome, wall, rerun)
+            summary["recovered_recordings"] = recovered
+            (out / "summary.json").write_text(json.dumps(summary, indent=2))
             if args.no_record and monitor is not None:
                 summary = _from_monitor(summary, monitor, scenario, wall, out)
         finally:
@@ -178,10 +197,21 @@ def run(argv=None) -> int:
     return 0 if summary["reached_goal"] and summary["collisions"] == 0 else 1
 
 
-def _spawn(name: str, args, scenario_path: str, connect: str, out: Path, rid: str) -> subprocess.Popen:
+def _die_with_parent() -> None:
+    """In the child before exec: SIGINT when the supervisor dies (even by SIGKILL), so no process is
+    left running and each still finishes its recording."""
+    import ctypes
+    import signal
+
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGINT)
+
+
+def _spawn(name: str, args, scenario_path: str, connect: str, out: Path, rid: str,
+           instance: int = 0) -> subprocess.Popen:
     cmd = [sys.executable, "-m", f"processes.{name}", "--scenario", scenario_path, "--connect", connect,
            "--drive-with", args.drive_with, "--out", str(out), "--recording-id", rid,
-           "--namespace", args.namespace]
+           "--namespace", args.namespace, "--instance", str(instance)]
     for item in args.set:
         cmd += ["--set", item]
     if args.seed is not None:
@@ -190,9 +220,32 @@ def _spawn(name: str, args, scenario_path: str, connect: str, out: Path, rid: st
         cmd.append("--realtime")
     if args.no_record:
         cmd.append("--no-record")
-    logf = open(out / f"{name}.log", "w")
+    logf = open(out / f"{name}.log", "a" if instance else "w")
     # its own process group: Ctrl-C on the terminal reaches the supervisor, which stops the rest
-    return subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, start_new_session=True)
+    # headless offscreen GL for the sim's camera, chosen before mujoco is imported (a user's wins)
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    return subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, start_new_session=True, env=env,
+                            preexec_fn=_die_with_parent)
+
+
+def _recover_unfinished(out: Path, log) -> list[str]:
+    """Give every recording a killed process left unfinished its footer back (MCAP and .rrd)."""
+    from common.sinks import mcap_is_complete, recover_mcap, recover_rrd, rrd_is_complete
+
+    fixed = []
+    for path in sorted(out.glob("*.mcap")):
+        if not mcap_is_complete(path):
+            n = recover_mcap(path)
+            log.warning("%s was unfinished: recovered %d messages", path.name, n)
+            fixed.append(path.name)
+    for path in sorted(out.glob("*.rrd")):
+        if path.name == "supervisor.rrd" or path.name.endswith(".partial.rrd"):
+            continue  # ours is still open (the summary's series go into it)
+        if not rrd_is_complete(path):
+            ok = recover_rrd(path)
+            log.warning("%s had no footer: %s", path.name, "recovered" if ok else "could not recover")
+            fixed.append(path.name)
+    return fixed
 
 
 def _died_at_start(procs, log) -> bool:
@@ -233,25 +286,58 @@ def _wait_ready(bus: Bus, stop, procs, log) -> bool:
     return True
 
 
-def _watch(args, scenario, monitor: Monitor, procs, stop, wall0: float, log) -> str:
+def _watch(args, scenario, monitor: Monitor, procs, stop, wall0: float, log, respawn, republish) -> str:
+    """Until an end event: progress, and crashed processes restarted (bounded, with back-off); a
+    restarted process gets the latched goal again once it is ready."""
     last_print = 0.0
+    awaiting_ready: set[str] = set()
+    restarts = {name: 0 for name in procs}
+    pending: dict[str, float] = {}  # process -> wall time of its restart
+    reported = 0
     while not stop.is_set():
-        if monitor.ended.wait(0.05):
+        if monitor.ended.wait(0.02):
             with monitor.lock:
                 kinds = [e["kind"] for e in monitor.events]
             for kind in ("collision", "arrived", "timeout"):
                 if kind in kinds:
                     return kind
-        dead = [n for n, p in procs.items() if p.poll() is not None]
-        if dead:
-            log.error("%s exited unexpectedly (code %s)", dead[0], procs[dead[0]].returncode)
-            return f"{dead[0]} crashed"
+        with monitor.lock:
+            vanished, reported = monitor.vanished[reported:], len(monitor.vanished)
+        for name in vanished:
+            log.warning("%s vanished (its liveliness token is gone)", name)
+        now = time.monotonic()
+        for name, p in procs.items():
+            if name in pending or p.poll() is None:
+                continue
+            if name not in RESTARTABLE:
+                log.error("%s exited (code %s): the run cannot go on without it", name, p.returncode)
+                return f"{name} crashed"
+            if restarts[name] >= MAX_RESTARTS:
+                log.error("%s crashed %d times (last code %s): giving up", name, restarts[name] + 1,
+                          p.returncode)
+                return f"{name} crashed repeatedly"
+            delay = RESTART_BACKOFF_S * 2 ** restarts[name]
+            restarts[name] += 1
+            pending[name] = now + delay
+            log.warning("%s exited (code %s); restart %d/%d in %.1f s", name, p.returncode,
+                        restarts[name], MAX_RESTARTS, delay)
+        for name, at in list(pending.items()):
+            if now >= at:
+                procs[name] = respawn(name, restarts[name])
+                awaiting_ready.add(name)
+                del pending[name]
+        with monitor.lock:
+            back = awaiting_ready & monitor.ready
+        if back:
+            awaiting_ready -= back
+            republish()
+            log.info("%s rejoined; goal re-sent", ", ".join(sorted(back)))
         now = time.monotonic()
         if not args.quiet and now - last_print > 1.0 and monitor.gt is not None:
             last_print = now
             ns, s = monitor.gt
             t = ns / 1e9
-            gx, gy, _ = scenario.goal_poses[0]
+            gx, gy, _ = scenario.goal_poses[-1]
             print(f"\r  t={t:6.1f} s  pos=({s[0]:5.2f}, {s[1]:5.2f})  to goal {np.hypot(gx - s[0], gy - s[1]):5.2f} m"
                   f"  {t / (now - wall0):5.1f}x real time", end="", file=sys.stderr, flush=True)
     return "interrupted"

@@ -1,0 +1,118 @@
+"""Faults injected into real runs: a killed process is restarted and rejoins, a killed supervisor
+leaves nothing running and a readable recording, bad configuration exits 2 with one line."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from common.sinks import mcap_is_complete, read_mcap
+
+REPO = Path(__file__).resolve().parents[2]
+ENV = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
+
+
+def start_run(out: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "processes.supervisor", "run", "--out", str(out),
+                             "--quiet", *extra], cwd=REPO, env=ENV, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def wait_for_line(path: Path, text: str, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if path.exists() and text in path.read_text(errors="replace"):
+            return True
+        time.sleep(0.2)
+    return False
+
+
+def pids_of(pattern: str) -> list[int]:
+    found = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True).stdout.split()
+    return [int(p) for p in found]
+
+
+def test_a_killed_estimator_is_restarted_and_the_run_reaches_the_goal(tmp_path):
+    out = tmp_path / "kill_estimator"
+    proc = start_run(out)
+    assert wait_for_line(out / "sim.log", "all processes ready", 120), "the run did not start"
+    time.sleep(4.0)  # well into the drive
+    victims = pids_of(f"processes.estimator .*{out}")
+    assert len(victims) == 1
+    os.kill(victims[0], signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=400)
+    assert "estimator vanished" in stderr and "restart 1/3" in stderr, stderr
+    assert proc.returncode == 0, stdout + stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["reached_goal"] and summary["collisions"] == 0
+    assert "joined at tick" in (out / "estimator.log").read_text()
+    assert (out / "estimator.1.mcap").exists()
+    # the killed instance's recording was recovered and every MCAP is whole and decodable
+    assert "estimator.mcap" in summary["recovered_recordings"]
+    for path in out.glob("*.mcap"):
+        assert mcap_is_complete(path), path
+        assert sum(1 for _ in read_mcap(path)) > 0, path
+    est = np.loadtxt(out / "trajectories" / "ekf.tum", ndmin=2)
+    assert np.all(np.isfinite(est))
+
+
+def test_a_killed_supervisor_leaves_nothing_running_and_says_interrupted(tmp_path):
+    out = tmp_path / "kill_supervisor"
+    proc = start_run(out)
+    assert wait_for_line(out / "sim.log", "all processes ready", 120), "the run did not start"
+    time.sleep(2.0)
+    children = [p for p in pids_of(f"processes\\.(sim|estimator|mapper|planner|controller) .*{out}")]
+    assert len(children) == 5
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate(timeout=30)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and any(Path(f"/proc/{p}").exists() for p in children):
+        time.sleep(0.2)
+    assert not [p for p in children if Path(f"/proc/{p}").exists()], "children outlived the supervisor"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] is True and summary["outcome"] == "running"
+    # the children were told (SIGINT on their parent's death) and finished their recordings
+    for name in ("sim", "estimator", "mapper", "planner", "controller"):
+        assert mcap_is_complete(out / f"{name}.mcap"), name
+
+
+def _run_exit(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "processes.supervisor", *args], cwd=REPO, env=ENV,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def _one_line(stderr: str) -> str:
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, stderr
+    return lines[0]
+
+
+def test_a_port_in_use_exits_2_with_one_line(tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        result = _run_exit("run", "--out", str(tmp_path / "r"), "--listen", f"tcp/127.0.0.1:{port}")
+    assert result.returncode == 2
+    assert "cannot open zenoh session" in _one_line(result.stderr)
+
+
+def test_an_unwritable_output_folder_exits_2_with_one_line():
+    result = _run_exit("run", "--out", "/proc/zenav-cannot-write-here")
+    assert result.returncode == 2
+    assert "zenav run:" in _one_line(result.stderr)
+
+
+def test_an_unreachable_endpoint_exits_2_with_one_line():
+    result = _run_exit("process", "estimator", "--connect", "tcp/127.0.0.1:1")
+    assert result.returncode == 2
+    assert "no zenoh peer answered at tcp/127.0.0.1:1" in _one_line(result.stderr)
+    assert not pids_of("processes.estimator --connect tcp/127.0.0.1:1")
