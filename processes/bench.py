@@ -17,8 +17,9 @@ Measures, each on this machine, and prints a table and writes JSON (default benc
 - zenoh hop latency between two processes on loopback, raw bytes (64 B, 1500 B) and through the
   codec (a TwistStamped and a LaserScan, encode + put + deliver + decode), one-way on the shared
   CLOCK_MONOTONIC;
-- per-operation costs of the pure cores: EKF step, controller step, mapper update vs map size and
-  beam count, occupancy + costmap, inflation, OMPL solve on `default`.
+- per-operation costs of the pure cores, in CPU time of the calling thread (robust to a loaded
+  machine): EKF step, controller step, mapper update vs map size and beam count, occupancy +
+  costmap, inflation, OMPL solve on `default`. (mapper_update_cost, the mapper's own, times wall.)
 Cheap figures are repeated (--repeats) and reported as min/median/max over repeats. With --profile,
 one more recorded pipeline run is sampled by py-spy per process during the ticking phase and the
 top self/inclusive costs per process go into the JSON (`profile`).
@@ -87,15 +88,20 @@ def repeated(fn, repeats: int) -> dict:
     return {k: spread([r[k] for r in runs]) for k in runs[0]}
 
 
+# The cores' costs are CPU time of the calling thread, not wall time: on a shared 2-core machine a
+# CPU-bound loop is preempted for whole time slices, which wall time would count as its cost.
+cpu_clock = time.thread_time
+
+
 def time_calls(fn, n: int, warmup: int = 3) -> list[float]:
-    """Wall seconds of each of n calls of fn() (after `warmup` untimed ones)."""
+    """CPU seconds (this thread) of each of n calls of fn() (after `warmup` untimed ones)."""
     for _ in range(warmup):
         fn()
     out = []
     for _ in range(n):
-        t0 = time.perf_counter()
+        t0 = cpu_clock()
         fn()
-        out.append(time.perf_counter() - t0)
+        out.append(cpu_clock() - t0)
     return out
 
 
@@ -194,14 +200,14 @@ def mapper_default_ms(n_scans: int = 10) -> dict:
     core = MapperCore(sc.mapper, grid, sc.robot.inscribed_radius_m)
     t_core, t_msg = [], []
     for pose, angles, ranges in scans:
-        t0 = time.perf_counter()
+        t0 = cpu_clock()
         core.update(pose, angles, ranges, sc.sensors.lidar2d.range_max_m)
         occ, cost = core.occupancy(), core.costmap()
-        t1 = time.perf_counter()
+        t1 = cpu_clock()
         for grid_values in (occ, cost):
             encode(messages.occupancy_grid(0, grid.resolution_m, grid.origin_xy, grid_values),
                    TOPICS["map"].msgtype)
-        t_msg.append(time.perf_counter() - t1)
+        t_msg.append(cpu_clock() - t1)
         t_core.append(t1 - t0)
     return {"core_p50": 1e3 * float(np.median(t_core)), "core_max": 1e3 * float(np.max(t_core)),
             "messages_p50": 1e3 * float(np.median(t_msg)), "cells": float(grid.width * grid.height)}
@@ -281,9 +287,9 @@ def ompl_solve_ms(n: int = 20) -> dict:
     extra = {}
     if "fp" in inspect.signature(pl.plan_path).parameters:  # footprint-based planner
         core = pl.PlannerCore(sc.planner, sc.robot, sc.seed)
-        t0 = time.perf_counter()
+        t0 = cpu_clock()
         fp = core.footprint(cost, grid)
-        extra["footprint_ms"] = 1e3 * (time.perf_counter() - t0)
+        extra["footprint_ms"] = 1e3 * (cpu_clock() - t0)
 
         def solve():
             return pl.plan_path(fp, start, goal, sc.planner)[0]
@@ -294,9 +300,9 @@ def ompl_solve_ms(n: int = 20) -> dict:
             return pl.plan_path(cost, grid, start, goal, threshold, sc.planner)
     times, failed = [], 0
     for _ in range(n):
-        t0 = time.perf_counter()
+        t0 = cpu_clock()
         path = solve()
-        times.append(time.perf_counter() - t0)
+        times.append(cpu_clock() - t0)
         failed += path is None
     d = dist(1e3 * np.array(times))
     return {"p50": d["p50"], "p99": d["p99"], "max": d["max"], "failed": float(failed), **extra}
@@ -334,7 +340,7 @@ def codec_us(n: int = 500) -> dict:
 
 
 def sim_compute_rtf(ticks: int = 600) -> dict:
-    """SimCore.sense + step + building and encoding the tick's messages, no bus: sim s per wall s."""
+    """SimCore.sense + step + building and encoding the tick's messages, no bus: sim s per CPU s."""
     from common.scenario import load
     from processes.sim import SimCore
 
@@ -343,13 +349,13 @@ def sim_compute_rtf(ticks: int = 600) -> dict:
     t_sense = t_step = t_msgs = 0.0
     for _ in range(ticks):
         k = core.tick
-        t0 = time.perf_counter()
+        t0 = cpu_clock()
         frame = core.sense(with_scan=TOPICS["scan"].due(k))
-        t1 = time.perf_counter()
+        t1 = cpu_clock()
         _encode_frame(core, frame)
-        t2 = time.perf_counter()
+        t2 = cpu_clock()
         core.step(0.5, 0.2)
-        t3 = time.perf_counter()
+        t3 = cpu_clock()
         t_sense += t1 - t0
         t_msgs += t2 - t1
         t_step += t3 - t2
@@ -538,6 +544,7 @@ class EchoPeer:
         b.subscribe("cmd_vel", commands.on_payload)
         wait_until_matched(list(outbox._pubs.values()), 10.0)
         stale = 0
+        cpu0 = time.process_time()
         t0 = time.perf_counter()
         for _ in range(ticks):
             k = core.tick
@@ -550,7 +557,9 @@ class EchoPeer:
                 cmd = commands.wait(k, 0.2)
             core.step(*cmd)
         wall = time.perf_counter() - t0
-        return {"rtf": ticks * DT_S / wall, "tick_us": 1e6 * wall / ticks, "resends": float(stale)}
+        cpu = time.process_time() - cpu0  # this process, zenoh's threads included; the echo's not
+        return {"rtf": ticks * DT_S / wall, "tick_us": 1e6 * wall / ticks, "cpu_us_per_tick": 1e6 * cpu / ticks,
+                "resends": float(stale)}
 
     def close(self) -> None:
         from common.bus import Bus
@@ -912,6 +921,10 @@ def pipeline_block(runs: list[dict]) -> dict:
                             "cpu_s_total": spread([r["processes"].get(n, {}).get("cpu_s_total") for r in runs]),
                             "peak_rss_mb": spread([r["processes"].get(n, {}).get("peak_rss_mb") for r in runs])}
                         for n in names}
+    total = [sum(r["processes"][n]["cpu_s_per_sim_s"] or 0 for n in r["processes"]) for r in runs]
+    out["cpu_s_per_sim_s_all"] = spread(total)
+    # load-independent: the RTF this CPU use allows on this many idle cores, were it spread perfectly
+    out["rtf_bound_idle_cores"] = spread([os.cpu_count() / t if t else None for t in total])
     out["runs"] = runs
     return out
 
@@ -1003,11 +1016,16 @@ def table(res: dict) -> str:
             continue
         lines += [f"pipeline ({label}): steady RTF {mm(p['steady_rtf'])} x, summary RTF {mm(p['summary_rtf'])} x, "
                   f"start-up {mm(p['startup_s'], '.1f')} s",
+                  f"  CPU s per sim s, all processes {mm(p['cpu_s_per_sim_s_all'], '.3f')}: at most "
+                  f"{mm(p['rtf_bound_idle_cores'], '.1f')} x on {res['machine']['cores']} idle cores",
                   f"  tick latency (observer) p50 {mm(p['tick_latency_p50_ms'])} ms, p99 {mm(p['tick_latency_p99_ms'])} ms; "
                   f"(sim's own) p50 {mm(p['sim_tick_latency_p50_ms'])} ms, p99 {mm(p['sim_tick_latency_p99_ms'])} ms"]
         for n, q in p["processes"].items():
             lines.append(f"  {n:>11}: {mm(q['cpu_s_per_sim_s'], '.3f')} CPU s / sim s, "
                          f"peak {mm(q['peak_rss_mb'], '.0f')} MB")
+            threads = p["runs"][0]["processes"].get(n, {}).get("threads_cpu_s_per_sim_s") if p["runs"] else None
+            if threads:
+                lines.append("               " + ", ".join(f"{g} {v:.3f}" for g, v in list(threads.items())[:4]))
     share = res["pipeline"].get("share_of_ceiling")
     lines.append(f"sim alone over the bus (ceiling): {mm(get(res, 'sim_alone', 'bus_lockstep', 'rtf'), '.1f')} x "
                  f"({mm(get(res, 'sim_alone', 'bus_lockstep', 'tick_us'), '.0f')} us/tick); compute only "
