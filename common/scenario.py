@@ -189,7 +189,8 @@ class EkfParams:
     its 95 % band on the built-in scenarios (tests/unit/test_ekf.py, `zenav compare`)."""
 
     odom_mode: str = "velocity"  # velocity: fuse odometry's (v, w); pose: also its (x, y, yaw), as the study
-    q_xy_m2ps: float = 2e-5  # [m^2/s] pose random walk beyond the rates: slip, the unicycle's idealisation
+    q_xy_m2ps: float = 1e-6  # [m^2/s] pose random walk beyond the rates: the unicycle's idealisation
+    q_xy_per_m_m2pm: float = 1e-4  # [m^2/m] and per metre driven: wheel slip, radius errors
     q_yaw_rad2ps: float = 1e-6  # [rad^2/s]
     q_v_m2ps3: float = 4.0  # [m^2/s^3] acceleration as white noise (robot: up to 2 m/s^2)
     q_w_rad2ps3: float = 4.0  # [rad^2/s^3]
@@ -203,7 +204,7 @@ class EkfParams:
     odom_w_sigma_per_radps: float = 0.5  # yaw-rate error per unit yaw rate
     odom_w_sigma_per_mps: float = 0.1  # [rad/m] per unit speed (unequal wheel radii); at rest it is exact
     gyro_sigma_radps: float = 0.01  # [rad/s]
-    init_xy_sigma_m: float = 0.01  # the start pose is known
+    init_xy_sigma_m: float = 0.002  # the start pose is known
     init_yaw_sigma_rad: float = 0.005
     init_v_sigma_mps: float = 0.01  # the robot starts at rest
     init_w_sigma_radps: float = 0.01

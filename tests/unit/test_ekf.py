@@ -72,7 +72,8 @@ def test_one_core_step_equals_the_sequence_written_out():
         P = (np.eye(N_STATE) - K @ H) @ P
     F = unicycle_jacobian(x, DT_S)
     x = unicycle(x, DT_S)
-    P = F @ P @ F.T + np.diag([p.q_xy_m2ps, p.q_xy_m2ps, p.q_yaw_rad2ps, 0, 0, 0]) * DT_S
+    q_xy = p.q_xy_m2ps + p.q_xy_per_m_m2pm * abs(x[3])  # per second, and per metre driven
+    P = F @ P @ F.T + np.diag([q_xy, q_xy, p.q_yaw_rad2ps, 0, 0, 0]) * DT_S
     assert np.allclose(core.ekf.x, x, atol=1e-12, rtol=0)
     assert np.allclose(core.ekf.P, P, atol=1e-12, rtol=0)
 
