@@ -961,12 +961,13 @@ def run_bench(args) -> dict:
         step(name)
         res["ops"][name] = _safe(fn)
     step("sim alone")
-    res["sim_alone"] = {"compute_only": repeated(lambda: sim_compute_rtf(120 if quick else 600), reps)}
+    res["sim_alone"] = {"compute_only": _safe(lambda: repeated(lambda: sim_compute_rtf(120 if quick else 600), reps))}
     peer = EchoPeer()
     try:
-        res["sim_alone"]["bus_lockstep"] = repeated(lambda: peer.sim_ceiling(300 if quick else 1200), reps)
+        res["sim_alone"]["bus_lockstep"] = _safe(lambda: repeated(lambda: peer.sim_ceiling(300 if quick else 1200), reps))
         step("zenoh hops")
-        res["hop_latency"] = {k: repeated(lambda k=k: peer.hop(k, 200 if quick else 1000), reps) for k in HOP_NAMESPACES}
+        res["hop_latency"] = {k: _safe(lambda k=k: repeated(lambda: peer.hop(k, 200 if quick else 1000), reps))
+                              for k in HOP_NAMESPACES}
     finally:
         peer.close()
     pipe_reps = 1 if quick else args.pipeline_repeats
@@ -981,7 +982,7 @@ def run_bench(args) -> dict:
             runs.append(run_pipeline(work, record, extra))
         res["pipeline"][label] = pipeline_block(runs)
     rtf = res["pipeline"]["record"]["steady_rtf"]["median"]
-    ceiling = res["sim_alone"]["bus_lockstep"]["rtf"]["median"]
+    ceiling = get(res, "sim_alone", "bus_lockstep", "rtf", "median")
     res["pipeline"]["share_of_ceiling"] = rtf / ceiling if rtf and ceiling else None
     if args.profile and not quick:
         step(f"py-spy profile ({args.profile_s:.0f} s)")
