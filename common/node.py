@@ -274,6 +274,21 @@ class Outbox:
         return len(self._last)
 
 
+def stop_on_shutdown_event(bus: Bus, stop: threading.Event, log) -> None:
+    """The supervisor's `shutdown` event stops a process wherever it runs (other hosts too)."""
+
+    def on_event(raw: bytes) -> None:
+        try:
+            body = messages.event_fields(decode(raw, TOPICS["events"].msgtype))
+        except (CodecError, MessageRejected):
+            return  # garbage here is not ours to count: the supervisor does
+        if body["kind"] == "shutdown" and body.get("source") == SUPERVISOR:
+            log.info("shutdown requested by the supervisor (%s)", body.get("reason", ""))
+            stop.set()
+
+    bus.subscribe("events", on_event)
+
+
 def mesh_barrier(bus: Bus, name: str, stop: threading.Event, timeout_s: float, log,
                  abort=lambda: False) -> bool:
     """Declare health/<name>, wait until this process sees every process's health token (so a direct
@@ -351,6 +366,7 @@ def run_process(name: str, doc: str, make_shell, argv=None) -> int:
         outbox = Outbox(ctx.bus, [t for t in TOPICS if TOPICS[t].publisher == name] + ["events"], mcap)
         for topic_name in {i.topic for i in inputs}:
             ctx.bus.subscribe(topic_name, inbox.callback(topic_name))
+        stop_on_shutdown_event(ctx.bus, stop, ctx.log)
         if not mesh_barrier(ctx.bus, name, stop, 30.0, ctx.log):
             return 1
         _loop(name, ctx, shell, inbox, outbox, stop)

@@ -27,7 +27,7 @@ from common import messages
 from common.clock import DT_S, ns_to_tick, tick_to_ns
 from common.codec import decode
 from common.errors import CodecError, MessageRejected
-from common.node import READY_PREFIX, Context, Outbox, mesh_barrier, open_context
+from common.node import READY_PREFIX, Context, Outbox, mesh_barrier, open_context, stop_on_shutdown_event
 from common.topics import CLOCK_HZ, PROCESSES, SCAN_PERIOD, SUPERVISOR, TOPICS, published_by
 from common.geometry import yaw_from_quat
 from common.scenario import Scenario
@@ -363,6 +363,7 @@ def _run(ctx: Context, mcap, stop: threading.Event) -> int:
         goal_seen.set()
 
     ctx.bus.subscribe("goal_pose", on_goal)
+    stop_on_shutdown_event(ctx.bus, stop, ctx.log)
     _log_world(ctx.rerun, core)
     if not mesh_barrier(ctx.bus, "sim", stop, 30.0, ctx.log) or not _wait_ready(ctx, goal_seen, stop):
         return 1

@@ -29,7 +29,7 @@ import numpy as np
 from common import messages
 from common.bus import Bus
 from common.clock import tick_to_ns
-from common.codec import decode
+from common.codec import decode, encode
 from common.config import to_dict
 from common.errors import CodecError, MessageRejected, ZenavError
 from common.node import READY_PREFIX, RateLimitedLog, add_common_flags, mesh_barrier, parse_set, setup_logging
@@ -58,6 +58,9 @@ def run_parser() -> argparse.ArgumentParser:
     add_common_flags(p)
     p.add_argument("--out", type=Path, default=None, help="run folder (default recordings/<run id>)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--processes", default=",".join(PROCESSES), metavar="NAME,...",
+                   help="which processes to start here; the others are started elsewhere with "
+                        "`zenav process NAME --connect <this run's --listen endpoint>`")
     p.add_argument("--no-record", action="store_true",
                    help="no MCAP/Rerun output; the summary comes from what the supervisor heard")
     return p
@@ -118,6 +121,12 @@ def run(argv=None) -> int:
         if args.seed is not None:
             overrides["seed"] = args.seed
         scenario = load(args.scenario, overrides)
+        local = [n.strip() for n in args.processes.split(",") if n.strip()]
+        unknown = sorted(set(local) - set(PROCESSES))
+        if unknown:
+            raise ZenavError(f"--processes: unknown {', '.join(unknown)}; expected some of "
+                             f"{', '.join(PROCESSES)}")
+        remote = [n for n in PROCESSES if n not in local]
         run_id = f"{datetime.now().strftime('%Y%m%d-%H%M%S')}-{scenario.name}-s{scenario.seed}-{args.drive_with}"
         out = (args.out or Path("recordings") / run_id).resolve()
         out.mkdir(parents=True, exist_ok=True)
@@ -155,8 +164,11 @@ def run(argv=None) -> int:
         bus.watch_alive(monitor.on_alive)
         goal_pub = bus.publisher("goal_pose")
         connect = listen[0].replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]")
-        for name in PROCESSES:
+        for name in local:
             procs[name] = _spawn(name, args, scenario.source, connect, out, rid)
+        if remote:
+            log.info("waiting for %s to join from elsewhere: zenav process NAME --connect %s "
+                     "--scenario %s --recording-id %s", ", ".join(remote), listen[0], scenario.source, rid)
         log.info("run %s: %s, driving with %s, %s -> %s", out, scenario.name, args.drive_with,
                  "realtime" if args.realtime else "lockstep", listen[0])
         if not mesh_barrier(bus, SUPERVISOR, stop, READY_TIMEOUT_S, log,
@@ -166,8 +178,6 @@ def run(argv=None) -> int:
             return 1
         goal = scenario.goal_poses[0]
         raw = messages.pose_stamped(0, *goal)
-        from common.codec import encode
-
         payload = encode(raw, TOPICS["goal_pose"].msgtype)
         goal_pub.put(payload)
         mcap.write(f"/{bus.key('goal_pose')}", TOPICS["goal_pose"].msgtype, payload, tick_to_ns(0))
@@ -180,7 +190,12 @@ def run(argv=None) -> int:
         if interrupted.is_set():
             outcome = "interrupted"
     finally:
+        # every process, here or elsewhere, stops on this event; the local ones also get SIGINT
+        bus.publisher("events").put(encode(messages.event("shutdown", 0, SUPERVISOR, reason=outcome),
+                                           TOPICS["events"].msgtype))
         _stop_all(procs, log)
+        if remote and monitor is not None:
+            _wait_gone(monitor, remote, log)
         mcap.close()
         wall = time.monotonic() - wall0
         recovered = _recover_unfinished(out, log)
@@ -341,6 +356,17 @@ def _watch(args, scenario, monitor: Monitor, procs, stop, wall0: float, log, res
             print(f"\r  t={t:6.1f} s  pos=({s[0]:5.2f}, {s[1]:5.2f})  to goal {np.hypot(gx - s[0], gy - s[1]):5.2f} m"
                   f"  {t / (now - wall0):5.1f}x real time", end="", file=sys.stderr, flush=True)
     return "interrupted"
+
+
+def _wait_gone(monitor: Monitor, names: list[str], log) -> None:
+    deadline = time.monotonic() + STOP_GRACE_S
+    while time.monotonic() < deadline:
+        with monitor.lock:
+            left = set(names) & monitor.alive
+        if not left:
+            return
+        time.sleep(0.05)
+    log.warning("%s did not leave the bus within %.0f s", ", ".join(sorted(left)), STOP_GRACE_S)
 
 
 def _stop_all(procs: dict, log) -> None:
