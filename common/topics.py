@@ -104,9 +104,10 @@ def inputs_of(process: str, drive_with: str = "ekf", points: bool = False) -> li
         "mapper": [Input("clock"), Input("scan"), Input(estimate)] + ([Input("points")] if points else []),
         "planner": [Input("clock"), Input("costmap", lag=lag), Input(estimate),
                     Input("goal_pose", latched=True)],
-        # scan: the controller's collision guard
+        # scan (and points): the controller's collision guard
         "controller": [Input("clock"), Input(estimate), Input("plan", lag=lag),
-                       Input("goal_pose", latched=True), Input("scan")],
+                       Input("goal_pose", latched=True), Input("scan")]
+        + ([Input("points")] if points else []),
     }
     if process not in table:
         raise ConfigError(f"unknown process {process!r}; known: {', '.join(table)}")
