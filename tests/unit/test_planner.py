@@ -162,3 +162,21 @@ def test_leaving_the_plan_or_a_new_goal_triggers_a_replan():
     new = core.update(cost, grid, (1.5, 3.9, 0.0), (6.5, 1.5, 0.0))
     assert (new.status, new.reason) == ("replanned", "new goal")
     assert np.allclose(new.path[-1, :2], (6.5, 1.5), atol=0.05)
+
+
+def test_a_moving_robot_keeps_the_stretch_it_cannot_stop_before():
+    cost, grid = empty_grid()
+    core = PlannerCore(PlannerParams(), ROBOT, seed=1)
+    start, goal = (1.5, 3.0, 0.0), (6.5, 3.0, 0.0)
+    old = core.update(cost, grid, start, goal).path
+    fill(cost, grid, 4.7, 5.3, 2.7, 3.3)  # blocks the straight plan 3 m ahead
+    pose = (2.0, float(np.interp(2.0, old[:, 0], old[:, 1])), 0.0)
+    result = core.update(cost, grid, pose, goal, v=0.8)
+    assert (result.status, result.reason) == ("replanned", "plan blocked")
+    i = int(np.argmin(np.linalg.norm(old[:, :2] - pose[:2], axis=1)))
+    reach = 0.8**2 / ROBOT.max_linear_decel_mps2 + 0.8 * 0.15 + 0.1
+    kept = result.path[: int(reach / 0.1)]
+    assert np.allclose(kept[:, :3], old[i:i + len(kept), :3])  # the same poses the robot is on
+    standing = PlannerCore(PlannerParams(), ROBOT, seed=1)
+    standing.path, standing.goal = old, goal
+    assert np.allclose(standing.update(cost, grid, pose, goal, v=0.0).path[0, :2], pose[:2], atol=0.06)
