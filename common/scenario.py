@@ -253,7 +253,7 @@ class PlannerParams:
     blocked_clearance_m: float = 0.05  # [m] the rest of the plan closer than this on a new costmap: replan
     replan_off_plan_m: float = 0.3  # [m] the estimate this far from the plan: replan
     check_budget: int = 20000  # validity checks one query may spend (deterministic stop; optimising planners use all)
-    solve_time_s: float = 1.0  # [s] wall-clock cap on one query (only a safety net; see planner.py)
+    solve_time_s: float = 3.0  # [s] wall-clock cap on one query (a safety net; check_budget normally ends it)
     simplify: bool = True  # vertex reduction (and, for reeds_shepp and dubins, B-spline smoothing) after the planner
     waypoint_spacing_m: float = 0.1
 
