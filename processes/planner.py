@@ -18,9 +18,10 @@ checked: the override is never called, so a costmap cost objective cannot be wri
 
 Motion models (`planner.motion_model`): se2 (the Nova Carter turns on the spot: the plan is a
 polyline driven with the heading along each segment and turns on the spot at its corners, start
-and end; that drive is checked again, pose by pose and turn by turn, before it is accepted), reeds_shepp and dubins (OMPL's curves
-with `turning_radius_m`; reeds_shepp reverses at cusps). Planners: rrtconnect (first solution),
-rrtstar, informedrrtstar, bitstar (optimising, path length), astar (the study's grid A*, a baseline).
+and end; that drive is checked again, pose by pose and turn by turn, before it is accepted),
+reeds_shepp and dubins (OMPL's curves with `turning_radius_m`; reeds_shepp reverses at cusps).
+Planners: rrtconnect (first solution), rrtstar, informedrrtstar, bitstar (optimising, path length),
+astar (the study's grid A*, a baseline). Both shortcut their se2 polylines by string pulling.
 
 Determinism: OMPL's RNG is seeded from the scenario seed; a query stops at its first solution
 (rrtconnect) or after `check_budget` validity checks (all planners; the optimising ones spend it
@@ -64,7 +65,7 @@ class PlanResult:
     info: dict = field(default_factory=dict)  # of the query made this tick: checks, clearance asked
 
 
-def tangent_yaws(xy: np.ndarray, start_yaw: float, goal_yaw: float) -> np.ndarray:
+def tangent_yaws(xy: np.ndarray, goal_yaw: float) -> np.ndarray:
     """Heading along an (N, 2) polyline: each point's yaw is that of the segment leaving it."""
     seg = np.diff(xy, axis=0)
     if not len(seg):
@@ -222,7 +223,7 @@ def drivable(fp: GridFootprint, xy: np.ndarray, start, goal, params: PlannerPara
     if params.simplify:
         xy = shortcut(fp, xy, start, goal, need, params.waypoint_spacing_m)
     xy = resample(xy, params.waypoint_spacing_m)
-    yaw = tangent_yaws(xy, start[2], goal[2])
+    yaw = tangent_yaws(xy, goal[2])
     poses = np.column_stack((xy, yaw))
     # the turns on the spot: at the start, at every corner, at the goal
     turns = [turn_poses(xy[0, 0], xy[0, 1], start[2], yaw[0])]
