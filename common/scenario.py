@@ -228,6 +228,7 @@ class MapperParams:
     hit_offset_m: float = 0.025
     floor_clearance_m: float = 0.05  # [m] 3D returns below this height are the floor: ignored
     voxel_height_m: float = 0.05  # [m] height of one slice of the 3D voxel layer
+    points_max_range_m: float = 5.0  # [m] 3D returns farther than this (horizontally) are not used
     # scan-to-map matching (processes/mapper.py MapperCore._matched): each scan's pose is searched
     # within these windows of the estimate plus the correction so far; match_window_m = 0: off
     match_window_m: float = 0.06

@@ -26,15 +26,15 @@ from common.scenario import MapperParams
 def beam_walk(origin: np.ndarray, ends: np.ndarray):
     """Every grid cell each segment origin -> ends[i] passes through, in order (exact grid walk).
 
-    origin (2,) and ends (N, 2) are in continuous cell units (col, row). The walk splits each segment
+    origin (2,) or (N, 2) and ends (N, 2) are in continuous cell units (col, row). The walk splits each segment
     at its crossings with the integer grid lines and takes the cell of each piece's midpoint, all
     beams at once (no per-cell Python loop). Returns, per visited cell: beam index, col, row, a mask
     that is True for the last cell of each beam (the one holding the end point), and the segment
     parameter t in [0, 1] of the piece's midpoint (so a 3D ray's height in that cell can be read).
     """
-    origin = np.asarray(origin, dtype=float)
     ends = np.atleast_2d(ends).astype(float)
     n = len(ends)
+    origin = np.broadcast_to(np.asarray(origin, dtype=float), ends.shape)  # one origin, or one per beam
     d = ends - origin
     start_cell = np.floor(origin)
     end_cell = np.floor(ends)
@@ -47,9 +47,9 @@ def beam_walk(origin: np.ndarray, ends: np.ndarray):
         k = np.arange(m)[None, :]
         step = np.sign(d[:, axis])[:, None]
         # first line crossed is start+1 going up, start going down
-        lines = start_cell[axis] + np.where(step > 0, k + 1, -k)
+        lines = start_cell[:, axis][:, None] + np.where(step > 0, k + 1, -k)
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = (lines - origin[axis]) / d[:, axis][:, None]
+            t = (lines - origin[:, axis][:, None]) / d[:, axis][:, None]
         t[k >= counts[:, axis][:, None]] = 1.0
         ts.append(np.clip(t, 0.0, 1.0))
     t = np.sort(np.concatenate([np.zeros((n, 1))] + ts + [np.ones((n, 1))], axis=1), axis=1)
@@ -63,10 +63,24 @@ def beam_walk(origin: np.ndarray, ends: np.ndarray):
     mid = (t0 + t1) / 2
     beam = np.broadcast_to(np.arange(n)[:, None], mid.shape)[valid]
     mid = mid[valid]
-    cells = np.floor(origin + mid[:, None] * d[beam])
+    cells = np.floor(origin[beam] + mid[:, None] * d[beam])
     is_last = last[valid]
     cells[is_last] = end_cell[beam[is_last]]  # exact end cell despite round-off
     return beam, cells[:, 0].astype(np.int64), cells[:, 1].astype(np.int64), is_last, mid
+
+
+def walk_by_length(starts: np.ndarray, ends: np.ndarray, groups: int = 4):
+    """beam_walk of many segments of mixed lengths, in `groups` batches of similar length (the walk
+    pads every segment of a batch to the longest), beams not in order. Same returns."""
+    n = len(ends)
+    if n < 64:
+        return beam_walk(starts, ends)
+    cells = np.abs(np.floor(ends) - np.floor(starts)).sum(axis=1)
+    order = np.argsort(cells, kind="stable")
+    parts = [beam_walk(starts[idx], ends[idx]) for idx in np.array_split(order, groups)]
+    idxs = np.array_split(order, groups)
+    beam = np.concatenate([idx[b] for idx, (b, *_) in zip(idxs, parts)])
+    return (beam, *(np.concatenate([part[k] for part in parts]) for k in range(1, 5)))
 
 
 def beam_cells(origin: np.ndarray, ends: np.ndarray):
@@ -277,10 +291,32 @@ class MapperCore:
         # few mrad turned about the 2D LiDAR rather than base_link: under a mm at 0.3 m)
         dx, dy, dyaw = self.pose_offset
         world_from_base = (world_from_base[0] + dx, world_from_base[1] + dy, world_from_base[2] + dyaw)
-        origin_w = transform_points(world_from_base, o[None, :2])[0]
-        ends_w = transform_points(world_from_base, pts[:, :2])
-        beam, cols, rows, last, t = beam_walk(g.to_cell_float(origin_w), g.to_cell_float(ends_w))
-        z = np.where(last, pts[beam, 2], z0 + t * (pts[beam, 2] - z0))
+        # Only the stretch of each ray inside the band matters: trace from where it enters the band
+        # to where it leaves it (or ends), so a ray from a mast-mounted sensor costs the few cells
+        # near its end, not its whole length. Rays that stay above the band are dropped.
+        ze = pts[:, 2]
+        horizontal = np.hypot(pts[:, 0] - o[0], pts[:, 1] - o[1])
+        dz = np.where(ze == z0, 1e-12, z0 - ze)
+        t_in = np.where(z0 > z_hi, (z0 - z_hi) / dz, 0.0)
+        t_out = np.where(ze < z_lo, (z0 - z_lo) / dz, 1.0)
+        use = (t_in < t_out) & (t_in <= 1.0) & (horizontal <= p.points_max_range_m)
+        if z0 > z_hi:
+            use &= ze < z_hi
+        pts, t_in, t_out = pts[use], np.clip(t_in[use], 0.0, 1.0), np.clip(t_out[use], 0.0, 1.0)
+        # one ray per end voxel: rays from one origin to one voxel cross the same cells
+        key = np.floor(pts / (g.resolution_m, g.resolution_m, p.voxel_height_m)).astype(np.int64)
+        _, first = np.unique(key, axis=0, return_index=True)
+        pts, t_in, t_out = pts[first], t_in[first], t_out[first]
+        if not len(pts):
+            return
+        seg0 = o + t_in[:, None] * (pts - o)
+        seg1 = o + t_out[:, None] * (pts - o)
+        starts_w = transform_points(world_from_base, seg0[:, :2])
+        ends_w = transform_points(world_from_base, seg1[:, :2])
+        beam, cols, rows, last, t = walk_by_length(g.to_cell_float(starts_w), g.to_cell_float(ends_w))
+        last &= t_out[beam] >= 1.0  # the end cell is the return's only when the ray gets there
+        tt = t_in[beam] + t * (t_out[beam] - t_in[beam])
+        z = np.where(last, pts[beam, 2], z0 + tt * (pts[beam, 2] - z0))
         in_band = (z >= z_lo) & (z <= z_hi) & g.inside(cols, rows)
         level = np.minimum(((z - z_lo) / p.voxel_height_m).astype(np.int64), levels - 1)
         flat = (level * g.height + rows) * g.width + cols

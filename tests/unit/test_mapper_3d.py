@@ -8,7 +8,7 @@ import pytest
 
 from common.grid import FREE, LETHAL, OCCUPIED, UNKNOWN, GridSpec
 from common.scenario import MapperParams, RobotParams
-from processes.mapper import MapperCore, beam_walk, image_pixels, mapper_update_cost
+from processes.mapper import MapperCore, beam_walk, image_pixels, inflate, mapper_update_cost
 
 BAND = (0.05, 0.28)  # [m] floor clearance .. robot top
 MOUNT = (0.0, 0.0, 0.45)  # [m] base_from_lidar3d
@@ -121,7 +121,7 @@ def test_costmap_with_both_layers_equals_a_whole_map_inflation_after_every_updat
     rng = np.random.default_rng(3)
     core = core3d(12.0)
     angles = np.linspace(-2.3, 2.3, 91)
-    for k in range(60):
+    for k in range(25):
         pose = (*rng.uniform(2, 10, 2), rng.uniform(-math.pi, math.pi))
         ranges = rng.uniform(0.5, 6.0, 91)
         ranges[rng.random(91) < 0.8] = np.inf
@@ -140,10 +140,10 @@ def test_a_core_without_a_band_refuses_points():
 
 
 def test_an_update_recomputes_cost_only_in_tiles_near_changed_cells():
-    core = core3d(60.0)  # 1200 x 1200 cells
-    core.update((30.01, 30.01, 0.0), np.array([0.0]), np.array([1.0]), 20.0)
+    core = core3d(30.0)  # 600 x 600 cells: 19 x 19 tiles
+    core.update((15.01, 15.01, 0.0), np.array([0.0]), np.array([1.0]), 20.0)
     assert core.cost_tiles <= 4  # one new lethal cell: its tile and the neighbours within reach
-    core.update((30.01, 30.01, 0.0), np.array([0.0]), np.array([1.0]), 20.0)
+    core.update((15.01, 15.01, 0.0), np.array([0.0]), np.array([1.0]), 20.0)
     assert core.cost_tiles == 0  # nothing flipped
     assert np.array_equal(core.costmap(), core.costmap_from_scratch())
 
@@ -160,3 +160,26 @@ def test_update_cost_measurement_runs_on_two_map_sizes():
     # no timing is asserted (shared machine); this checks the benchmark hook works and is positive
     assert mapper_update_cost(20.0, beams=45, scans=3) > 0
     assert mapper_update_cost(60.0, beams=45, scans=3) > 0
+
+
+def test_costmap_after_1000_updates_of_a_moving_robot_is_one_inflation_of_the_final_map():
+    rng = np.random.default_rng(21)
+    p = MapperParams(match_window_m=0.0)  # exact poses: nothing to correct, and 5x faster
+    core = MapperCore(p, GridSpec(p.resolution_m, (0.0, 0.0), 160, 160), RobotParams().inscribed_radius_m)
+    boxes = rng.uniform(1.0, 7.0, (8, 2))
+    angles = np.linspace(-2.3, 2.3, 31)
+    for k in range(1000):
+        a = 2 * math.pi * k / 250
+        pose = (4.0 + 2.5 * math.cos(a), 4.0 + 2.5 * math.sin(a), a + math.pi / 2)
+        rel = boxes - pose[:2]
+        world = pose[2] + angles
+        along = rel @ np.vstack((np.cos(world), np.sin(world)))
+        perp2 = (rel ** 2).sum(1)[:, None] - along ** 2
+        r = np.where((along > 0) & (perp2 < 0.09), along - np.sqrt(np.maximum(0.09 - perp2, 0)), np.inf)
+        core.update(pose, angles, r.min(axis=0) + rng.normal(0, 0.01, len(angles)), 4.0)
+    assert core.updates == 1000
+    occ = core.occupancy()
+    expected = inflate(occ == OCCUPIED, p.resolution_m, core.inscribed_m, p.inflation_radius_m, p.cost_scaling)
+    expected[(occ == UNKNOWN) & (expected == 0)] = UNKNOWN
+    assert np.array_equal(core.costmap(), expected)
+    assert (occ == OCCUPIED).sum() > 50

@@ -1,0 +1,82 @@
+"""The mapper in the real pipeline: the map against ground truth, the costmap against one inflation of
+the final map, and the raised forks seen by the 3D LiDAR before the robot is near them."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from common import messages
+from common.codec import decode
+from common.grid import OCCUPIED, UNKNOWN, GridSpec
+from common.scenario import load
+from common.sinks import read_mcap
+from processes.mapper import inflate
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def run(scenario: str, out: Path) -> dict:
+    env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
+    result = subprocess.run([sys.executable, "-m", "processes.supervisor", "run", "--scenario", scenario,
+                             "--out", str(out), "--quiet"], cwd=REPO, env=env, capture_output=True,
+                            text=True, timeout=300)
+    assert (out / "summary.json").exists(), result.stdout + result.stderr
+    return json.loads((out / "summary.json").read_text())
+
+
+def last_grid(mcap: Path, topic: str):
+    msg = None
+    for _, msgtype, _, raw in read_mcap(mcap, [f"/carter/{topic}"]):
+        msg = decode(raw, msgtype)
+    return GridSpec.of_message(msg), messages.grid_array(msg)
+
+
+@pytest.fixture(scope="module")
+def default_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("mapping") / "default"
+    return run("default", out), out
+
+
+@pytest.fixture(scope="module")
+def forks_3d_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("mapping") / "forks_3d"
+    return run("forks_3d", out), out
+
+
+def test_default_map_matches_ground_truth_over_the_seen_cells(default_run):
+    summary, _ = default_run
+    fig = summary["map"]["lidar_plane"]
+    assert fig["iou_seen"] >= 0.90, fig
+    assert fig["seen_share"] > 0.5
+    assert fig["false_occupied_cells"] < 0.05 * fig["occupied_cells"]
+    assert summary["map"]["map_updates"] > 200
+
+
+def test_default_costmap_is_one_inflation_of_the_final_map(default_run):
+    summary, out = default_run
+    sc = load("default")
+    grid, occ = last_grid(out / "mapper.mcap", "map")
+    grid_c, cost = last_grid(out / "mapper.mcap", "costmap")
+    assert grid == grid_c
+    p = sc.mapper
+    expected = inflate(occ == OCCUPIED, grid.resolution_m, sc.robot.inscribed_radius_m, p.inflation_radius_m,
+                       p.cost_scaling)
+    expected[(occ == UNKNOWN) & (expected == 0)] = UNKNOWN
+    assert np.array_equal(cost, expected)
+    assert summary["process_stats"]["mapper"]["dropped"] == {}
+
+
+def test_forks_3d_every_fork_cell_is_marked_before_the_robot_is_within_1_m(forks_3d_run):
+    summary, _ = forks_3d_run
+    forks = summary["map"]["forks"]
+    assert forks["fork_cells"] > 20
+    assert forks["all_marked_before_near"], forks
+    assert summary["collisions"] == 0
+    assert summary["map"]["up_to_robot_top"]["iou_seen"] > 0.8
