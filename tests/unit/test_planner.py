@@ -125,7 +125,7 @@ def test_the_preferred_clearance_gives_way_to_the_minimum_in_a_narrow_gap():
 
 def test_no_path_is_a_status_and_the_old_plan_is_kept_until_a_new_one_exists():
     cost, grid = empty_grid()
-    core = PlannerCore(PlannerParams(solve_time_s=0.3), ROBOT, seed=1)
+    core = PlannerCore(PlannerParams(check_budget=5000), ROBOT, seed=1)
     start, goal = (1.5, 3.0, 0.0), (6.5, 3.0, 0.0)
     first = core.update(cost, grid, start, goal)
     assert first.status == "replanned" and first.reason == "no plan"
