@@ -13,7 +13,7 @@ only when everything matches, 1 on a divergence or a stall, 2 on bad input.
 `zenav diff A B`: two run folders' summaries and per-topic divergence side by side.
 
 `zenav replay --refresh-golden [NAME ...]`: re-records the golden recordings (recordings/golden/)
-from their recipes and prints how their summary figures moved.
+from their recipes, prints how their summary figures moved, and replays each fresh one once.
 
 Replay stands in for every process it does not start (it declares their health tokens), so the
 replayed processes pass their mesh barrier as in a full run.
@@ -43,7 +43,8 @@ from common.node import READY_PREFIX, parse_set
 from common.recording import (TopicReport, compare_topic, first_divergence, load_run, to_toml,
                               topic_hashes)
 from common.scenario import load
-from common.topics import ESTIMATE_MODES, PROCESSES, SUPERVISOR, TOPICS, due_inputs, inputs_of, published_by, runs_at
+from common.topics import (ESTIMATE_MODES, PROCESSES, SUPERVISOR, TOPICS, inputs_of, published_by,
+                           runs_at)
 
 DOWNSTREAM = ("estimator", "mapper", "planner", "controller")
 REPO = Path(__file__).resolve().parents[1]
@@ -353,7 +354,8 @@ def diff_runs(a_dir: Path, b_dir: Path, tol: float = 0.0) -> tuple[list[str], li
     if last < 0:  # no sim in one of them (a replay folder): the ticks both have
         last = min(max((max(t) for t in ta.values() if t), default=-1),
                    max((max(t) for t in tb.values() if t), default=-1))
-    lines = [f"{'topic':<26} {'A msgs':>7} {'B msgs':>7} {'same':>6}  {'hash A':<12} {'hash B':<12} first divergence"]
+    lines = [f"{'topic':<26} {'A msgs':>7} {'B msgs':>7} {'same':>6}  {'hash A':<12} {'hash B':<12} "
+             "first divergence"]
     reports = []
     for name in sorted(set(ta) & set(tb)):
         ca = {k: v for k, v in ta[name].items() if k <= last}
@@ -421,7 +423,8 @@ def refresh_golden(names: list[str]) -> int:
                       file=sys.stderr)
                 return 1
             target = GOLDEN_DIR / name
-            old = json.loads((target / "summary.json").read_text()) if (target / "summary.json").is_file() else {}
+            old_summary = target / "summary.json"
+            old = json.loads(old_summary.read_text()) if old_summary.is_file() else {}
             if target.exists():
                 lines, _, _ = diff_runs(target, fresh)
                 print("\n".join(summary_table(old, new, "old", "new")))
@@ -432,7 +435,11 @@ def refresh_golden(names: list[str]) -> int:
                 for f in fresh.glob(pattern):
                     shutil.copy2(f, target / f.name)
             size = sum(f.stat().st_size for f in target.iterdir())
-            print(f"{name}: refreshed ({size / 1e6:.2f} MB)")
+            print(f"{name}: refreshed ({size / 1e6:.2f} MB); replaying it once to check")
+            if main([str(target), "--out", str(Path(tmp) / "replay")]) != 0:
+                print(f"{name}: the fresh recording does not replay to itself: a process is not "
+                      "deterministic in lockstep", file=sys.stderr)
+                return 1
     return 0
 
 
