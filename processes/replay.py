@@ -89,11 +89,15 @@ def main(argv=None) -> int:
         rec = load_run(args.run)
         scenario_data = rec.scenario()
         drive_with = args.drive_with or _recorded_drive_with(args.run)
+        toml = to_toml({k: v for k, v in scenario_data.items() if k != "source"})
+        with tempfile.TemporaryDirectory() as tmp:  # check the --set before making a folder
+            (Path(tmp) / "scenario.toml").write_text(toml)
+            load(str(Path(tmp) / "scenario.toml"), parse_set(args.set))
         out = (args.out or args.run / f"replay-{datetime.now().strftime('%Y%m%d-%H%M%S')}").resolve()
         out.mkdir(parents=True, exist_ok=True)
         toml_path = out / "scenario.toml"
-        toml_path.write_text(to_toml({k: v for k, v in scenario_data.items() if k != "source"}))
-        scenario = load(str(toml_path), parse_set(args.set))  # bad --set: one line, exit 2
+        toml_path.write_text(toml)
+        scenario = load(str(toml_path), parse_set(args.set))
     except (ZenavError, OSError, json.JSONDecodeError) as exc:
         print(f"zenav replay: {exc}", file=sys.stderr)
         return 2
