@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import base64
 import json
-import math
 import subprocess
 import sys
 import time
@@ -39,7 +38,7 @@ import numpy as np
 
 from common.errors import ZenavError
 from common.geometry import wrap_angle
-from common.metrics import path_deviation, read_tum
+from common.metrics import read_tum
 from common.topics import ESTIMATE_MODES
 
 ROOT = Path(__file__).resolve().parents[1]
