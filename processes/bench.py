@@ -21,8 +21,9 @@ Measures, each on this machine, and prints a table and writes JSON (default benc
   machine): EKF step, controller step, mapper update vs map size and beam count, occupancy +
   costmap, inflation, OMPL solve on `default`. (mapper_update_cost, the mapper's own, times wall.)
 Cheap figures are repeated (--repeats) and reported as min/median/max over repeats. With --profile,
-one more recorded pipeline run is sampled by py-spy per process during the ticking phase and the
-top self/inclusive costs per process go into the JSON (`profile`).
+one more recorded pipeline run is sampled by py-spy per process during the ticking phase; the
+top self/inclusive costs per process go into the JSON (`profile`) and the raw collapsed stacks
+(flamegraph.pl input) into <out>.pyspy/.
 """
 
 from __future__ import annotations
@@ -718,7 +719,7 @@ class TickObserver:
 
 
 def run_pipeline(workdir: Path, record: bool, extra: list[str] = (), py_spy: str | None = None,
-                 profile_s: float = 0.0, realtime: bool = False) -> dict:
+                 profile_s: float = 0.0, realtime: bool = False, keep_profiles: Path | None = None) -> dict:
     """One `zenav run` on default with a bench observer on its bus and a /proc sampler."""
     from processes.supervisor import free_port
 
@@ -780,7 +781,7 @@ def run_pipeline(workdir: Path, record: bool, extra: list[str] = (), py_spy: str
         if steady and sim_s:
             groups = {g: sampler.cpu_between(name, fig["t_first"], fig["t_last"], g) for g in last["threads"]}
             procs[name]["threads_cpu_s_per_sim_s"] = {g: round(v / sim_s, 4) for g, v in
-                                                      sorted(groups.items(), key=lambda kv: -(kv[1] or 0)) if v}
+                                                      sorted(groups.items(), key=lambda kv: -(kv[1] or 0)) if v and v > 0}
     res["processes"] = procs
     if spies:
         res["profile"] = {}
@@ -790,6 +791,9 @@ def run_pipeline(workdir: Path, record: bool, extra: list[str] = (), py_spy: str
             threads = procs.get(name, {}).get("threads_cpu_s_per_sim_s", {})
             cpu = sum(v for g, v in threads.items() if g.startswith("python"))
             res["profile"][name] = profile_summary(f, cpu * 1e3 / CLOCK_HZ if cpu else None)
+            if keep_profiles is not None:
+                keep_profiles.mkdir(parents=True, exist_ok=True)
+                shutil.copy(f, keep_profiles / f.name)
     shutil.rmtree(out, ignore_errors=True)
     return res
 
@@ -816,15 +820,19 @@ def profile_summary(raw_path: Path, cpu_ms_per_tick: float | None = None, top: i
     [frame, % of the process's busy samples, ms per tick]: the share times the process's measured
     CPU ms per tick (py-spy counts a runnable thread as busy, so shares, not its counts, are used)."""
     self_c, incl = Counter(), Counter()
-    total = waiting = 0
+    total = waiting = no_python = 0
     if not raw_path.exists():
         return {"samples": 0}
     for line in raw_path.read_text().splitlines():
         stack, _, n = line.rpartition(" ")
         if not n.isdigit():
             continue
-        frames = [re.sub(r":\d+\)$", ")", f) for f in stack.split(";") if not f.startswith(("process ", "thread "))]
-        if frames and frames[-1].startswith(WAIT_FRAMES):
+        frames = [re.sub(r":\d+\)$", ")", f) for f in stack.split(";")
+                  if f and not f.startswith(("process ", "thread "))]
+        if not frames:
+            no_python += int(n)  # a thread py-spy caught without any Python frame (native only)
+            continue
+        if frames[-1].startswith(WAIT_FRAMES):
             waiting += int(n)  # blocked (lock, event, zenoh's channel): no CPU, whatever py-spy thought
             continue
         total += int(n)
@@ -839,7 +847,7 @@ def profile_summary(raw_path: Path, cpu_ms_per_tick: float | None = None, top: i
 
     skip = ("<module>", "_bootstrap", "Thread.run", "runpy", "main (")
     incl_top = Counter({f: k for f, k in incl.items() if not any(s in f for s in skip)})
-    return {"samples": total, "waiting_samples": waiting, "cpu_ms_per_tick": cpu_ms_per_tick, "self_pct": pct(self_c),
+    return {"samples": total, "waiting_samples": waiting, "no_python_frame_samples": no_python, "cpu_ms_per_tick": cpu_ms_per_tick, "self_pct": pct(self_c),
             "inclusive_pct": pct(incl_top)}
 
 
@@ -986,7 +994,8 @@ def run_bench(args) -> dict:
     res["pipeline"]["share_of_ceiling"] = rtf / ceiling if rtf and ceiling else None
     if args.profile and not quick:
         step(f"py-spy profile ({args.profile_s:.0f} s)")
-        prof = run_pipeline(work, True, extra, py_spy=args.py_spy, profile_s=args.profile_s)
+        prof = run_pipeline(work, True, extra, py_spy=args.py_spy, profile_s=args.profile_s,
+                            keep_profiles=args.out.with_suffix(".pyspy"))
         res["profile"] = {"run": {k: v for k, v in prof.items() if k != "profile"}, "by_process": prof.get("profile", {})}
     if args.realtime_soak and not quick:
         step(f"realtime soak {args.realtime_soak:.0f} s")

@@ -76,7 +76,7 @@ def test_profile_summary_ranks_self_and_inclusive_frames(tmp_path):
                    'process 1:"python -m processes.mapper";_loop (common/node.py:10);publish (n.py:5) 10\n'
                    'process 1:"python -m processes.mapper";_loop (common/node.py:10);Condition.wait (threading.py:3) 50\n')
     p = bench.profile_summary(raw, cpu_ms_per_tick=4.0)
-    assert p["samples"] == 40 and p["waiting_samples"] == 50
+    assert p["samples"] == 40 and p["waiting_samples"] == 50 and p["no_python_frame_samples"] == 0
     assert p["self_pct"][0][:2] == ["walk (m.py)", 75.0]
     assert p["self_pct"][0][2] == pytest.approx(3.0)
     incl = {f: v for f, v, _ in p["inclusive_pct"]}
