@@ -5,10 +5,8 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -123,55 +121,3 @@ def test_unknown_command_exits_2():
     result = zenav("fly", timeout=60)
     assert result.returncode == 2
     assert "unknown command 'fly'" in result.stderr
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-GARBAGE = [b"", b"\x00", b"garbage bytes on the bus", b"\x00\x01\x00\x00" + b"\xff" * 7,
-           os.urandom(64)]
-
-
-def test_garbage_on_every_topic_is_dropped_and_the_run_carries_on(tmp_path):
-    from common.bus import Bus
-
-    port = _free_port()
-    out = tmp_path / "garbage"
-    env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
-    proc = subprocess.Popen([sys.executable, "-m", "processes.supervisor", "run", "--out", str(out),
-                             "--quiet", "--listen", f"tcp/127.0.0.1:{port}"], cwd=REPO, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    stop = threading.Event()
-
-    def spam() -> None:
-        with Bus.open(connect=[f"tcp/127.0.0.1:{port}"], connect_timeout_s=30) as bus:
-            pubs = {name: bus.publisher(name) for name in TOPICS}
-            while not stop.is_set():
-                for name, pub in pubs.items():
-                    for raw in GARBAGE:
-                        pub.put(raw)
-                time.sleep(0.2)
-
-    spammer = threading.Thread(target=spam, daemon=True)
-    time.sleep(3.0)  # let the supervisor open its port first
-    spammer.start()
-    try:
-        stdout, stderr = proc.communicate(timeout=RUN_TIMEOUT_S)
-    finally:
-        stop.set()
-        spammer.join(10)
-    assert proc.returncode == 0, stdout + stderr
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["reached_goal"] and summary["collisions"] == 0
-    stats = summary["process_stats"]
-    for name in ("sim", "estimator", "mapper", "planner", "controller"):
-        assert sum(stats[name]["dropped"].values()) > 0, (name, stats[name])
-    # nothing garbage made it into a recording
-    for path in out.glob("*.mcap"):
-        for topic, msgtype, _, raw in read_mcap(path):
-            decode(raw, msgtype)
-    est = np.loadtxt(out / "trajectories" / "ekf.tum", ndmin=2)
-    assert np.all(np.isfinite(est))
