@@ -227,6 +227,9 @@ class MapperParams:
     # cell behind the face (the obstacle's), not the free one in front; half a cell
     hit_offset_m: float = 0.025
     floor_clearance_m: float = 0.05  # [m] 3D returns below this height are the floor: ignored
+    # [m] 3D returns up to this far above the robot's top still mark (the chassis pitches, the
+    # sensor is noisy, and a surface just above the top is the face of what the robot would hit)
+    top_margin_m: float = 0.05
     voxel_height_m: float = 0.05  # [m] height of one slice of the 3D voxel layer
     points_max_range_m: float = 5.0  # [m] 3D returns farther than this (horizontally) are not used
     # scan-to-map matching (processes/mapper.py MapperCore._matched): each scan's pose is searched

@@ -395,11 +395,11 @@ class MapperCore:
 
 
 def height_band(scenario) -> tuple[float, float] | None:
-    """The 3D layer's height band [m]: from the floor clearance to the robot's top; None without a
-    3D LiDAR fitted."""
+    """The 3D layer's height band [m]: from the floor clearance to the robot's top (plus the top
+    margin); None without a 3D LiDAR fitted."""
     if scenario.sensors.lidar3d is None:
         return None
-    return scenario.mapper.floor_clearance_m, scenario.robot.height_m
+    return scenario.mapper.floor_clearance_m, scenario.robot.height_m + scenario.mapper.top_margin_m
 
 
 def lidar_pose(base: tuple[float, float, float], mount_xyz: tuple[float, float, float]):

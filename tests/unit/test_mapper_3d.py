@@ -183,3 +183,14 @@ def test_costmap_after_1000_updates_of_a_moving_robot_is_one_inflation_of_the_fi
     expected[(occ == UNKNOWN) & (expected == 0)] = UNKNOWN
     assert np.array_equal(core.costmap(), expected)
     assert (occ == OCCUPIED).sum() > 50
+
+
+def test_the_height_band_runs_from_the_floor_clearance_to_the_robot_top_when_a_3d_lidar_is_fitted():
+    from common.scenario import load
+    from processes.mapper import height_band
+
+    assert height_band(load("default")) is None
+    sc = load("forks_3d")
+    lo, hi = height_band(sc)
+    assert lo == sc.mapper.floor_clearance_m
+    assert hi == pytest.approx(sc.robot.height_m + sc.mapper.top_margin_m)
