@@ -51,6 +51,7 @@ from common.scenario import PlannerParams, RobotParams
 
 END_RELAX_M = 0.5  # [m] within this of the start (or goal) a state only has to be collision-free
 END_MIN_CLEARANCE_M = 0.02  # [m] what "collision-free" keeps near the ends
+END_SLACK_M = 0.02  # [m] near an end closer than that, states may be this much closer than the end
 COMMIT_TIME_S = 0.15  # [s] the plan reaches the controller 3 ticks late, and the robot reacts
 COMMIT_MARGIN_M = 0.1  # [m]
 _SEEDED = False  # OMPL's global seed can only be set before its first random number
@@ -180,8 +181,11 @@ def plan_path(fp: GridFootprint, start, goal, params: PlannerParams) -> tuple[np
 
 
 def _end_need(fp: GridFootprint, pose, need: float) -> float:
-    """What a state near this end must keep: `need`, or less when the end itself has less."""
-    return need if fp.clearance(*pose) >= need else END_MIN_CLEARANCE_M
+    """What a state near this end must keep: `need`, or less when the end itself has less (at
+    worst a little less than the end has: the robot can always leave where it stands, and reach a
+    goal the conservative footprint cover sees too close; the controller's guard has the last word)."""
+    c = fp.clearance(*pose)
+    return need if c >= need else min(END_MIN_CLEARANCE_M, c - END_SLACK_M)
 
 
 def _required(fp: GridFootprint, xy: np.ndarray, start, goal, need: float) -> np.ndarray:
