@@ -130,12 +130,13 @@ NOISE_PROFILES: dict[str, dict[str, object]] = {
         accel_sigma_mps2=0.05, accel_bias_mps2=0.0, accel_bias_walk_mps2_sqrt_s=0.0,
         lidar_range_sigma_m=0.0, lidar_dropout_prob=0.0),
     # What a calibrated AMR's wheel odometry and a MEMS IMU do: 4096-count encoders, wheel radii off
-    # by 0.1 % either way, yaw over-reported by 2 % in turns (scrub), a gyro bias of 0.001 rad/s that
-    # random-walks, a biased accelerometer, and a LiDAR with 1 cm range noise and 1 % dropouts.
+    # by 0.05 % either way (0.1 % left-right: what UMBmark calibration leaves), yaw over-reported by
+    # 1 % in turns (scrub), a gyro bias of 0.001 rad/s that random-walks, a biased accelerometer,
+    # and a LiDAR with 1 cm range noise and 1 % dropouts.
     "realistic": dict(
         odom_from="encoders", encoder_counts_per_rev=4096, encoder_sigma_rad=0.0,
-        wheel_radius_error_left=0.001, wheel_radius_error_right=-0.001, slip_turn_fraction=0.02,
-        slip_turn_sigma=0.01, odom_xy_sigma_m=0.0, odom_yaw_sigma_rad=0.0, odom_v_sigma_mps=0.0,
+        wheel_radius_error_left=0.0005, wheel_radius_error_right=-0.0005, slip_turn_fraction=0.01,
+        slip_turn_sigma=0.005, odom_xy_sigma_m=0.0, odom_yaw_sigma_rad=0.0, odom_v_sigma_mps=0.0,
         odom_w_sigma_radps=0.0, gyro_sigma_radps=0.01, gyro_bias_radps=0.001,
         gyro_bias_walk_radps_sqrt_s=1e-4, accel_sigma_mps2=0.05, accel_bias_mps2=0.02,
         accel_bias_walk_mps2_sqrt_s=1e-3, lidar_range_sigma_m=0.01, lidar_dropout_prob=0.01),
