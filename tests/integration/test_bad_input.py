@@ -106,9 +106,11 @@ def corpus(topic_name: str, now_ns: int) -> list[tuple[str, bytes]]:
     wrong = encode(sample("cmd_vel" if other.endswith("TwistStamped") else "imu", now_ns), other)
     items = [("empty", b""), ("garbage", b"garbage bytes on the bus"), ("random", os.urandom(96)),
              ("truncated", good[: len(good) // 2]), ("wrong type", wrong)]
-    if t != "std_msgs/msg/String":
+    if TOPICS[topic_name].period_ticks is not None:
+        # (a well-formed goal or event is a real one whatever its stamp: not bad input)
         items.append(("from the future", encode(sample(topic_name, FAR_FUTURE_NS), t)))
         items.append(("from the past", encode(sample(topic_name, 0), t)))
+    if t != "std_msgs/msg/String":
         for label, m in non_finite_variants(sample(topic_name, now_ns), t):
             items.append((f"non-finite {label}", encode(m, t)))
     return items
@@ -142,14 +144,25 @@ def test_bad_input_on_every_topic_is_dropped_and_the_run_carries_on(tmp_path):
             # "from the past" is tick 0: let the run get past it before the first send
             while not stop.is_set() and _size(out / "sim.mcap") < 50_000:
                 time.sleep(0.1)
-            flood_until = time.monotonic() + 3.0
+            corpora = {name: corpus(name, tick_to_ns(10**6)) for name in pubs}
+            # a flood first: 3 s at 10x each scheduled topic's rate of messages
+            # stamped in the past, then the whole corpus of every topic once a second
+            stale = {name: encode(sample(name, 0), TOPICS[name].msgtype) for name in pubs
+                     if TOPICS[name].period_ticks is not None}
+            t_end = time.monotonic() + 3.0
+            while not stop.is_set() and time.monotonic() < t_end:
+                for name, raw in stale.items():
+                    rate = TOPICS[name].rate_hz or 1.0
+                    for _ in range(max(1, round(10 * rate / 10))):  # 10 rounds a second
+                        pubs[name].put(raw)
+                        sent["n"] += 1
+                time.sleep(0.1)
             while not stop.is_set():
                 for name, pub in pubs.items():
-                    for _, raw in corpus(name, tick_to_ns(10**6)):
+                    for _, raw in corpora[name]:
                         pub.put(raw)
                         sent["n"] += 1
-                # a flood first (each topic's corpus 50x a second: >10x every topic's rate), then 2 Hz
-                time.sleep(0.02 if time.monotonic() < flood_until else 0.5)
+                stop.wait(1.0)
 
     fuzzer = threading.Thread(target=fuzz, daemon=True)
     fuzzer.start()
