@@ -17,6 +17,7 @@ import math
 import sys
 import threading
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -194,8 +195,10 @@ class SimCore:
         if self._renderer is None:
             cam = self.scenario.sensors.camera
             try:
-                self._renderer = mujoco.Renderer(self.model, height=cam.height, width=cam.width)
-            except (RuntimeError, ImportError, AttributeError, OSError, mujoco.FatalError) as exc:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("error")  # a GL backend's warning (glfw: no DISPLAY) is a failure
+                    self._renderer = mujoco.Renderer(self.model, height=cam.height, width=cam.width)
+            except (RuntimeError, ImportError, AttributeError, OSError, mujoco.FatalError, Warning) as exc:
                 self.camera_error = f"{type(exc).__name__}: {exc}"
                 return None
         self._renderer.update_scene(self.data, camera="front")

@@ -15,7 +15,8 @@ from processes.sim import SimCore
 
 
 def core_with(noise: dict, scenario: str = "study", seed: int = 7) -> SimCore:
-    s = load(scenario, {"noise.profile": noise.pop("profile", "none"), **{f"noise.{k}": v for k, v in noise.items()}})
+    s = load(scenario, {"noise.profile": noise.pop("profile", "none"), "sensors.camera": None,
+                        **{f"noise.{k}": v for k, v in noise.items()}})
     return SimCore(s, np.random.default_rng(seed))
 
 
