@@ -92,7 +92,7 @@ def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: f
     path = path_metrics(gt[drive, :3], gt_ticks[drive], plans, completion)
     summary = {
         "outcome": outcome,
-        "interrupted": outcome in ("interrupted", "error") or outcome.endswith("crashed"),
+        "interrupted": outcome in ("interrupted", "error") or "crashed" in outcome,
         "scenario": scenario.name,
         "seed": scenario.seed,
         "drive_with": drive_with,

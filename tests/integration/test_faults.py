@@ -116,3 +116,24 @@ def test_an_unreachable_endpoint_exits_2_with_one_line():
     assert result.returncode == 2
     assert "no zenoh peer answered at tcp/127.0.0.1:1" in _one_line(result.stderr)
     assert not pids_of("processes.estimator --connect tcp/127.0.0.1:1")
+
+
+def test_a_process_that_keeps_crashing_ends_the_run_with_a_clear_reason(tmp_path):
+    out = tmp_path / "crash_loop"
+    proc = start_run(out)
+    assert wait_for_line(out / "sim.log", "all processes ready", 120), "the run did not start"
+    killed: set[int] = set()
+    deadline = time.monotonic() + 300
+    while proc.poll() is None and time.monotonic() < deadline:
+        for pid in pids_of(f"processes.planner .*{out}"):
+            if pid not in killed:
+                killed.add(pid)
+                os.kill(pid, signal.SIGKILL)
+        time.sleep(0.1)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert len(killed) == 4  # the first instance and its three restarts
+    assert proc.returncode == 1
+    assert "planner crashed 4 times" in stderr and "giving up" in stderr, stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == "planner crashed repeatedly" and summary["interrupted"] is True
+    assert summary["reached_goal"] is False
