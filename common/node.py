@@ -332,15 +332,20 @@ class Context:
     stats: dict = field(default_factory=dict)
 
 
+def scenario_from_flags(args: argparse.Namespace) -> Scenario:
+    """The scenario named by --scenario with --set and --seed applied (ConfigError when wrong)."""
+    overrides = parse_set(args.set)
+    if args.seed is not None:
+        overrides["seed"] = args.seed
+    return load(args.scenario, overrides)
+
+
 def open_context(name: str, doc: str, argv) -> tuple[Context, object, threading.Event]:
     """Parse flags, load the scenario, open the bus and sinks. Exits 2 with one line on bad input."""
     args = process_parser(name, doc).parse_args(argv)
     log = setup_logging(name)
     try:
-        overrides = parse_set(args.set)
-        if args.seed is not None:
-            overrides["seed"] = args.seed
-        scenario = load(args.scenario, overrides)
+        scenario = scenario_from_flags(args)
         if args.out is not None and not args.no_record:
             args.out.mkdir(parents=True, exist_ok=True)
         bus = Bus.open(args.connect, args.listen, args.namespace)

@@ -32,7 +32,8 @@ from common.clock import tick_to_ns
 from common.codec import decode, encode
 from common.config import to_dict
 from common.errors import CodecError, MessageRejected, ZenavError
-from common.node import READY_PREFIX, RateLimitedLog, add_common_flags, mesh_barrier, parse_set, setup_logging
+from common.node import (READY_PREFIX, RateLimitedLog, add_common_flags, mesh_barrier,
+                         scenario_from_flags, setup_logging)
 from common.report import summarize
 from common.scenario import builtin_names, load
 from common.sinks import McapSink, NullMcap, NullRerun, RerunSink, blueprint
@@ -117,10 +118,7 @@ def run(argv=None) -> int:
     args = run_parser().parse_args(argv)
     log = setup_logging(SUPERVISOR)
     try:
-        overrides = parse_set(args.set)
-        if args.seed is not None:
-            overrides["seed"] = args.seed
-        scenario = load(args.scenario, overrides)
+        scenario = scenario_from_flags(args)
         local = [n.strip() for n in args.processes.split(",") if n.strip()]
         unknown = sorted(set(local) - set(PROCESSES))
         if unknown:
