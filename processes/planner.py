@@ -25,8 +25,9 @@ astar (the study's grid A*, a baseline). Both shortcut their se2 polylines by st
 
 Determinism: OMPL's RNG is seeded from the scenario seed; a query stops at its first solution
 (rrtconnect) or after `check_budget` validity checks (all planners; the optimising ones spend it
-all), not after a time, so lockstep runs repeat. What remains
-time-dependent: `solve_time_s` is a wall-clock cap that only ends a query that would run longer.
+all), not after a time, so lockstep runs repeat. `solve_time_s` is a safety cap on the query's
+CPU time (the planning thread's, so a loaded machine does not cut a query short; a wall-clock cap
+did, and lockstep runs beside other runs then differed).
 
 Replans when there is no plan, the goal changed, the rest of the plan is within
 `blocked_clearance_m` of a lethal cell on the new costmap, or the estimate is more than
@@ -296,9 +297,11 @@ def ompl_plan(fp: GridFootprint, start, goal, params: PlannerParams, need: float
         if params.planner != "rrtconnect":  # RRTConnect stops at its first solution
             setup.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
         budget = checks[0] + params.check_budget
-        ptc = ob.plannerOrTerminationCondition(
-            ob.PlannerTerminationCondition(lambda: checks[0] >= budget),
-            ob.timedPlannerTerminationCondition(params.solve_time_s))
+        import time  # the cap counts this thread's CPU, not wall time: load cannot cut a query short
+
+        cpu_deadline = time.thread_time() + params.solve_time_s
+        ptc = ob.PlannerTerminationCondition(
+            lambda: checks[0] >= budget or time.thread_time() >= cpu_deadline)
         status = setup.solve(ptc)
         info["solve_checks"] = checks[0]
         if str(status) == "Exact solution":
