@@ -67,8 +67,10 @@ class PlanResult:
     info: dict = field(default_factory=dict)  # of the query made this tick: checks, clearance asked
 
 
-def tangent_yaws(xy: np.ndarray, goal_yaw: float) -> np.ndarray:
-    """Heading along an (N, 2) polyline: each point's yaw is that of the segment leaving it."""
+def tangent_yaws(xy: np.ndarray, start_yaw: float, goal_yaw: float) -> np.ndarray:
+    """Heading along an (N, 2) polyline: each point's yaw is that of the segment leaving it, the
+    last point's that of the segment into it; a one-point path takes goal_yaw (start_yaw is the
+    robot's heading before the path, turned away from on the spot, so it sets no point's yaw)."""
     seg = np.diff(xy, axis=0)
     if not len(seg):
         return np.array([goal_yaw])
@@ -228,7 +230,7 @@ def drivable(fp: GridFootprint, xy: np.ndarray, start, goal, params: PlannerPara
     if params.simplify:
         xy = shortcut(fp, xy, start, goal, need, params.waypoint_spacing_m)
     xy = resample(xy, params.waypoint_spacing_m)
-    yaw = tangent_yaws(xy, goal[2])
+    yaw = tangent_yaws(xy, start[2], goal[2])
     poses = np.column_stack((xy, yaw))
     # the turns on the spot: at the start, at every corner, at the goal
     turns = [turn_poses(xy[0, 0], xy[0, 1], start[2], yaw[0])]

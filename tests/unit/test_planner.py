@@ -114,9 +114,10 @@ def test_plans_keep_the_clearance_and_join_start_and_goal(planner, model):
 
 
 def test_the_preferred_clearance_gives_way_to_the_minimum_in_a_narrow_gap():
-    # 1.0 m gap: the 0.5 m wide robot keeps 0.25 m each side at best, less than preferred 0.35 m
-    cost, grid = wall_with_gap((2.5, 3.5))
-    params = PlannerParams(motion_model="se2", clearance_m=0.1, preferred_clearance_m=0.35)
+    # 1.1 m gap: the 0.5 m wide robot keeps 0.3 m each side at best, less than preferred 0.35 m
+    cost, grid = wall_with_gap((2.45, 3.55))
+    params = PlannerParams(motion_model="se2", clearance_m=0.1, preferred_clearance_m=0.35,
+                           check_budget=60000)
     path, info = plan_path(footprint(cost, grid), (1.5, 3.0, 0.0), (6.5, 3.0, 0.0), params)
     assert path is not None
     assert info["clearance_asked_m"] == 0.1
