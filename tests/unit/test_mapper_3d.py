@@ -110,7 +110,7 @@ def test_2d_and_3d_layers_combine_lethal_if_either_says_so():
     core = core3d()
     core.update((1.3, 5.0, 0.0), np.array([0.5]), np.array([2.0]), 20.0)  # a 2D hit
     for _ in range(3):
-        core.update_points(POSE, fork_points(6.0, 6.3), MOUNT)  # a 3D-only obstacle elsewhere
+        core.update_points(POSE, fork_points(4.0, 4.3), MOUNT)  # a 3D-only obstacle elsewhere
     hit2d = core.log_odds > core.threshold
     assert hit2d.sum() == 1 and core.lethal3d.sum() >= 6
     assert np.array_equal(core.lethal, hit2d | core.lethal3d)
@@ -194,3 +194,11 @@ def test_the_height_band_runs_from_the_floor_clearance_to_the_robot_top_when_a_3
     lo, hi = height_band(sc)
     assert lo == sc.mapper.floor_clearance_m
     assert hi == pytest.approx(sc.robot.height_m + sc.mapper.top_margin_m)
+
+
+def test_3d_returns_beyond_the_points_range_are_not_used():
+    core = core3d()
+    far = core.params.points_max_range_m + 0.5
+    for _ in range(3):
+        core.update_points(POSE, fork_points(1.0 + far, 1.3 + far, z=0.2), MOUNT)
+    assert not core.lethal3d.any() and not core.observed.any()
