@@ -61,8 +61,12 @@ def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: f
     collisions = [e for e in events if e["kind"] == "collision"]
     arrived = next((e for e in events if e["kind"] == "arrived"), None)
     goal = scenario.goal_poses[-1]
+    # The run ends at its first ending event; what the sim stepped after it, until the stop reached
+    # it, depends on wall-clock timing, so the figures (and trajectories) stop at that tick.
+    ending = [ns_to_tick(e["t_ns"]) for e in events if e["kind"] in ("arrived", "collision", "timeout")]
+    end_tick = min(ending) if ending else (int(gt_ticks[-1]) if len(gt_ticks) else 0)
+    gt_ticks, gt = gt_ticks[gt_ticks <= end_tick], gt[gt_ticks <= end_tick]
     sim_time = float(gt_ticks[-1] / CLOCK_HZ) if len(gt_ticks) else 0.0
-    end_tick = ns_to_tick(arrived["t_ns"]) if arrived else (int(gt_ticks[-1]) if len(gt_ticks) else 0)
     reached = False
     if arrived is not None and len(gt_ticks):
         i = int(np.searchsorted(gt_ticks, end_tick))
@@ -76,9 +80,9 @@ def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: f
         ticks, est = read_states(out / "estimator.mcap", f"estimate/{mode}", namespace)
         if not len(ticks):
             continue
-        write_tum(out / "trajectories" / f"{mode}.tum", ticks / CLOCK_HZ, est[:, :3])
         keep = np.array([int(k) in by_tick for k in ticks])
         ticks, est = ticks[keep], est[keep]
+        write_tum(out / "trajectories" / f"{mode}.tum", ticks / CLOCK_HZ, est[:, :3])
         ref = gt[[by_tick[int(k)] for k in ticks]]
         if len(ticks):
             estimation[mode] = estimation_errors(ref[:, :3], est[:, :3])
@@ -88,7 +92,7 @@ def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: f
     add_to_summary(out, namespace, gt_ticks, gt, estimation, rerun)
     plans = read_plans(out / "planner.mcap", namespace)
     drive = gt_ticks <= end_tick
-    completion = end_tick / CLOCK_HZ if arrived else None
+    completion = end_tick / CLOCK_HZ if arrived and ns_to_tick(arrived["t_ns"]) == end_tick else None
     path = path_metrics(gt[drive, :3], gt_ticks[drive], plans, completion)
     summary = {
         "outcome": outcome,
