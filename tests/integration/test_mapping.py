@@ -32,10 +32,11 @@ def run(scenario: str, out: Path) -> dict:
 
 
 def last_grid(mcap: Path, topic: str):
-    msg = None
+    grid = cells = None
     for _, msgtype, _, raw in read_mcap(mcap, [f"/carter/{topic}"]):
         msg = decode(raw, msgtype)
-    return GridSpec.of_message(msg), messages.grid_array(msg)
+        grid, cells = GridSpec.of_message(msg), messages.grid_array(msg).copy()
+    return grid, cells
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +67,10 @@ def test_default_costmap_is_one_inflation_of_the_final_map(default_run):
     grid_c, cost = last_grid(out / "mapper.mcap", "costmap")
     assert grid == grid_c
     p = sc.mapper
-    expected = inflate(occ == OCCUPIED, grid.resolution_m, sc.robot.inscribed_radius_m, p.inflation_radius_m,
+    # the mapper's own resolution: the message carries it as float32 (0.050000001), which moves
+    # distances by enough to change a few cells' floor(cost)
+    assert grid.resolution_m == pytest.approx(p.resolution_m)
+    expected = inflate(occ == OCCUPIED, p.resolution_m, sc.robot.inscribed_radius_m, p.inflation_radius_m,
                        p.cost_scaling)
     expected[(occ == UNKNOWN) & (expected == 0)] = UNKNOWN
     assert np.array_equal(cost, expected)
