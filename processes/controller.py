@@ -15,7 +15,8 @@ cusp (the robot stops and reverses) or a corner of the plan sharper than corner_
 and turns on the spot there, so corners are not cut); it turns on the spot when the carrot is more than
 rotate_in_place_rad off its heading; the study's acceleration limits bound every command. The guard
 then caps speed so the robot stops guard_stop_gap_m short of the first scan (or 3D) return that
-the footprint, grown by guard_margin_m, would meet along the commanded arc, whatever the plan says.
+the footprint, grown by guard_margin_m, would meet along the commanded arc, whatever the plan says,
+and holds a turn on the spot that would sweep a corner into a return.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from common.scenario import ControllerParams, RobotParams
 STOP_REACHED_M = 0.05  # [m] at a stop point this close, the next piece starts
 START_ALIGNED_RAD = 0.05  # [rad] a turn on the spot at a piece's start ends this close to its heading
 GUARD_STEP_M = 0.05  # [m] arc-length step of the guard's sweep
+TURN_GUARD_RAD = 0.3  # [rad] of turn on the spot the guard looks ahead
 FLOOR_Z_M = 0.05  # [m] 3D returns below this are the floor, not obstacles
 
 
@@ -170,7 +172,7 @@ class ControllerCore:
             if abs(err) < p.goal_yaw_tolerance_rad and abs(self.v) < 0.02 and abs(self.w) < 0.05:
                 self.arrived = True
                 return self._limited(0.0, 0.0, "arrived")
-            return self._limited(0.0, self._turn_rate(err), "align")
+            return self._limited(0.0, self._guard_turn(self._turn_rate(err)), "align")
         self.aligning = False
         if plan is None or len(plan) < 2:
             return self._limited(0.0, 0.0, "idle")
@@ -190,14 +192,14 @@ class ControllerCore:
             err = wrap_angle(plan[min(self.progress, len(d) - 1), 2] - yaw)
             if abs(err) > p.corner_stop_rad or (self.turning and abs(err) > START_ALIGNED_RAD):
                 self.turning = True
-                return self._limited(0.0, self._turn_rate(err), "rotate")
+                return self._limited(0.0, self._guard_turn(self._turn_rate(err)), "rotate")
             self.piece_start = self.turning = False
         lookahead = lookahead_distance(self.v, p)
         piece = xy[:end + 1]
         target = lookahead_point(piece, self.progress, lookahead)
         alpha = wrap_angle(math.atan2(target[1] - y, target[0] - x) - heading)
         if abs(alpha) > p.rotate_in_place_rad:
-            return self._limited(0.0, self._turn_rate(alpha), "rotate")
+            return self._limited(0.0, self._guard_turn(self._turn_rate(alpha)), "rotate")
         ld = max(float(np.linalg.norm(target - (x, y))), 1e-3)
         curvature = 2.0 * math.sin(alpha) / ld
         v = curvature_constraint(p.cruise_speed_mps, curvature, p)
@@ -238,6 +240,21 @@ class ControllerCore:
         if free >= p.guard_horizon_m:
             return math.inf
         return math.sqrt(2 * r.max_linear_decel_mps2 * max(free - p.guard_stop_gap_m, 0.0))
+
+    def _guard_turn(self, w: float) -> float:
+        """0 instead of w when turning on the spot by up to TURN_GUARD_RAD would sweep the
+        footprint (grown by half the guard margin) into an obstacle point; w otherwise."""
+        if w == 0.0 or not len(self.obstacles):
+            return w
+        r, p = self.robot, self.params
+        pts = self.obstacles[np.einsum("ij,ij->i", self.obstacles, self.obstacles)
+                             < (r.circumscribed_radius_m + p.guard_margin_m) ** 2]
+        for th in np.arange(0.05, TURN_GUARD_RAD + 1e-9, 0.05) * math.copysign(1.0, w):
+            c, s = math.cos(th), math.sin(th)
+            local = np.column_stack((c * pts[:, 0] + s * pts[:, 1], -s * pts[:, 0] + c * pts[:, 1]))
+            if points_in_rectangle(local, r.length_m, r.width_m, p.guard_margin_m / 2).any():
+                return 0.0
+        return w
 
     def _turn_rate(self, err: float) -> float:
         w = self.params.heading_gain * err

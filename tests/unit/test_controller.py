@@ -106,3 +106,15 @@ def test_reeds_shepp_reverse_pieces_are_driven_backwards():
 def test_scan_returns_land_in_the_base_frame():
     pts = scan_points_base(np.array([1.0, np.inf, 0.05, 2.0]), -math.pi / 2, math.pi / 2, 0.1, 20.0, (0.3, 0.0))
     assert np.allclose(pts, [[0.3, -1.0], [-1.7, 0.0]])
+
+
+def test_the_guard_holds_a_turn_on_the_spot_that_would_sweep_a_corner_into_a_return():
+    core = ControllerCore(PARAMS, ROBOT)
+    # a return just beyond the front-left corner's reach when turning left, clear of the straight footprint
+    corner = np.array([ROBOT.length_m / 2 - 0.05, ROBOT.width_m / 2 + 0.08])
+    core.set_obstacles(corner[None])
+    plan = np.column_stack((np.zeros(11), np.linspace(0, 1, 11), np.full(11, math.pi / 2)))  # goal to the left
+    cmd = core.step((0.0, 0.0, 0.0), plan, (0.0, 1.0, math.pi / 2))
+    assert cmd.mode == "rotate" and cmd.w == 0.0
+    core.set_obstacles(np.zeros((0, 2)))
+    assert core.step((0.0, 0.0, 0.0), plan, (0.0, 1.0, math.pi / 2)).w > 0
