@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import signal
 import sys
 import threading
@@ -34,7 +35,17 @@ from common.topics import (DEFAULT_NAMESPACE, ESTIMATE_MODES, PROCESSES, SUPERVI
 
 READY_PREFIX = "ready"
 FUTURE_WINDOW_TICKS = 600  # a stamp this far ahead of the tick being handled is bogus
-GIVE_UP_AFTER_S = 1.0  # [s] wall: an overtaken tick is handled without what is still missing
+GIVE_UP_AFTER_S = 5.0  # [s] wall: an overtaken tick is handled without what is still missing
+
+
+def exit_process(code: int) -> None:
+    """Leave a process right after its own clean-up: recordings are closed by then, and zenoh's
+    callback threads must not keep a finished process alive at interpreter shutdown (seen after
+    its peers died first). Also skips OMPL's harmless nanobind leak report."""
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def parse_set(items: list[str]) -> dict[str, object]:
@@ -168,8 +179,6 @@ class Inbox:
             if not TOPICS[topic_name].due(tick):
                 self.drops.drop(topic_name, f"stamp of tick {tick} is off its schedule")
                 return
-            if topic_name == "clock":
-                self._newest_clock = max(self._newest_clock, tick)
             if self.first_tick is None and topic_name == "clock":
                 # the first clock fixes where this process joins the run: 0 at a fresh start, the
                 # current tick after a restart (the sim re-sends the tick it is waiting on)
@@ -178,6 +187,8 @@ class Inbox:
             if tick > base + FUTURE_WINDOW_TICKS:
                 self.drops.drop(topic_name, f"stamp of tick {tick} is from the future (handling {base})")
                 return
+            if topic_name == "clock":
+                self._newest_clock = max(self._newest_clock, tick)
             for spec in specs:
                 k = tick + spec.lag
                 if self.first_tick is not None and k < self.next_tick:

@@ -453,4 +453,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from common.node import exit_process
+
+    exit_process(main())

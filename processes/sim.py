@@ -448,4 +448,6 @@ def _command_for(ctx, commands: CommandInbox, outbox: Outbox, k: int, wall0: flo
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from common.node import exit_process
+
+    exit_process(main())

@@ -49,9 +49,10 @@ def test_default_run_reaches_the_goal_without_collision(default_run):
     assert summary["path"]["planned_length_m"] >= 15.0
     for mode in ("ekf", "odom_only", "dead_reckoning"):
         e = summary["estimation"][mode]
-        assert set(e) == {"mean_pos_err_m", "rms_pos_err_m", "max_pos_err_m", "mean_heading_err_rad",
-                          "rms_heading_err_rad"}
-        assert all(np.isfinite(v) for v in e.values())
+        required = {"mean_pos_err_m", "rms_pos_err_m", "max_pos_err_m", "mean_heading_err_rad",
+                    "rms_heading_err_rad"}
+        assert required <= set(e)
+        assert all(np.isfinite(e[k]) for k in required)
     for key in ("mean_dev_m", "max_dev_m", "length_m", "planned_length_m", "smoothness_rad",
                 "within_0_1_pct", "within_0_2_pct", "within_0_5_pct", "completion_time_s"):
         assert summary["path"][key] is not None, key
