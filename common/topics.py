@@ -41,6 +41,10 @@ class Topic:
 
 
 SCAN_PERIOD = 6  # 10 Hz
+# Streams that change every tick go to Rerun at 10 Hz (the robot's pose at 30 Hz): each log costs
+# ~50 us and more under load, and every tick's values are in the MCAP and the summary anyway.
+LIVE_EVERY_TICKS = SCAN_PERIOD
+POSE_EVERY_TICKS = 2
 _TOPICS = [
     Topic("clock", "rosgraph_msgs/msg/Clock", "sim", 1),
     Topic("ground_truth/odom", "nav_msgs/msg/Odometry", "sim", 1),

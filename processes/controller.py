@@ -31,6 +31,7 @@ from common.footprint import points_in_rectangle
 from common.geometry import wrap_angle
 from common.goals import GoalSequence
 from common.scenario import ControllerParams, RobotParams
+from common.topics import LIVE_EVERY_TICKS
 
 STOP_REACHED_M = 0.05  # [m] at a stop point this close, the next piece starts
 START_ALIGNED_RAD = 0.05  # [rad] a turn on the spot at a piece's start ends this close to its heading
@@ -109,13 +110,19 @@ def free_arc_length(points_base: np.ndarray, curvature: float, horizon_m: float,
     pts = points_base[np.einsum("ij,ij->i", points_base, points_base) < reach * reach]
     if not len(pts):
         return horizon_m
-    for x, y, th in arc_poses(curvature, horizon_m, GUARD_STEP_M):
-        c, s = math.cos(th), math.sin(th)
-        dx, dy = pts[:, 0] - x, pts[:, 1] - y
-        local = np.column_stack((c * dx + s * dy, -s * dx + c * dy))
-        if points_in_rectangle(local, length_m, width_m, margin_m).any():
-            return float(math.hypot(x, y) if abs(curvature) < 1e-6 else abs(th / curvature))
-    return horizon_m
+    poses = arc_poses(curvature, horizon_m, GUARD_STEP_M)
+    # every pose at once (a Python loop over the poses cost ~1 ms a tick); math.cos/sin as before,
+    # so the result is bit for bit the loop's
+    c = np.array([math.cos(th) for th in poses[:, 2]])[:, None]
+    s = np.array([math.sin(th) for th in poses[:, 2]])[:, None]
+    dx, dy = pts[None, :, 0] - poses[:, 0, None], pts[None, :, 1] - poses[:, 1, None]
+    local = np.stack((c * dx + s * dy, -s * dx + c * dy), axis=-1)
+    hit = points_in_rectangle(local.reshape(-1, 2), length_m, width_m, margin_m).reshape(len(poses), -1)
+    first = np.flatnonzero(hit.any(axis=1))
+    if not len(first):
+        return horizon_m
+    x, y, th = poses[first[0]]
+    return float(math.hypot(x, y) if abs(curvature) < 1e-6 else abs(th / curvature))
 
 
 def travel_directions(path: np.ndarray) -> np.ndarray:
@@ -320,7 +327,8 @@ class Shell:
             cmd = self.core.step(pose, self.plan, goal)
         if cmd.mode == "track" and cmd.guard_mps < self.ctx.scenario.controller.cruise_speed_mps:
             self.ctx.stats["guard_ticks"] += 1
-        self.ctx.rerun.scalars("metrics/cmd_vel", [cmd.v, cmd.w])
+        if tick % LIVE_EVERY_TICKS == 0:
+            self.ctx.rerun.scalars("metrics/cmd_vel", [cmd.v, cmd.w])
         out = [("cmd_vel", messages.twist_stamped(ns, cmd.v, cmd.w))]
         if cmd.mode == "arrived" and not self.announced:
             self.announced = True

@@ -26,6 +26,7 @@ from scipy.stats import chi2
 from common.clock import DT_S
 from common.geometry import wrap_angle
 from common.scenario import EkfParams
+from common.topics import LIVE_EVERY_TICKS
 
 X, Y, YAW, V, W, BIAS = range(6)  # the state [x [m], y [m], yaw [rad], v [m/s], w [rad/s], b_g [rad/s]]
 N_STATE = 6
@@ -320,7 +321,8 @@ class Shell:
             pose_cov, twist_cov = odometry_covariances(P)
             out.append((f"estimate/{mode}", messages.odometry(ns, *x, pose_cov=pose_cov,
                                                               twist_cov=twist_cov)))
-        self._log(states)
+        if tick % LIVE_EVERY_TICKS == 0:
+            self._log(states)
         return out
 
     def _log(self, states: dict) -> None:

@@ -29,7 +29,8 @@ from common.clock import DT_S, ns_to_tick, tick_to_ns
 from common.codec import decode
 from common.errors import CodecError, MessageRejected
 from common.node import READY_PREFIX, Context, Outbox, mesh_barrier, open_context, stop_on_shutdown_event
-from common.topics import CLOCK_HZ, PROCESSES, SCAN_PERIOD, SUPERVISOR, TOPICS, published_by
+from common.topics import (CLOCK_HZ, POSE_EVERY_TICKS, PROCESSES, SCAN_PERIOD, SUPERVISOR, TOPICS,
+                           published_by)
 from common.geometry import yaw_from_quat
 from common.scenario import Scenario
 from common.noise import BiasedSensor, WheelOdometry, lidar_ranges, odom_variances, pose_noise
@@ -290,7 +291,8 @@ def _log_world(rerun, core: SimCore) -> None:
 
 def _log_tick(rerun, core: SimCore, frame: Frame) -> None:
     x, y, yaw = frame.ground_truth[:3]
-    rerun.pose("world/robot", x, y, yaw)
+    if frame.tick % POSE_EVERY_TICKS == 0:
+        rerun.pose("world/robot", x, y, yaw)
     if frame.scan is not None:
         hit = np.isfinite(frame.scan)
         a = core.scan_angles[hit] + yaw
