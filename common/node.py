@@ -38,6 +38,21 @@ FUTURE_WINDOW_TICKS = 600  # a stamp this far ahead of the tick being handled is
 GIVE_UP_AFTER_S = 5.0  # [s] wall: an overtaken tick is handled without what is still missing
 
 
+def run_and_exit(main) -> None:
+    """`python -m processes.<name>`: run main(), print any crash, then leave with exit_process (a
+    crashed process must exit, so the supervisor sees it and restarts it)."""
+    import traceback
+
+    try:
+        code = main()
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else 1
+    except BaseException:  # noqa: BLE001 - the traceback is printed, the exit code says it failed
+        traceback.print_exc()
+        code = 1
+    exit_process(code)
+
+
 def exit_process(code: int) -> None:
     """Leave a process right after its own clean-up: recordings are closed by then, and zenoh's
     callback threads must not keep a finished process alive at interpreter shutdown (seen after
@@ -187,13 +202,16 @@ class Inbox:
             if tick > base + FUTURE_WINDOW_TICKS:
                 self.drops.drop(topic_name, f"stamp of tick {tick} is from the future (handling {base})")
                 return
+            repeated = topic_name == "clock" and tick <= self._newest_clock
             if topic_name == "clock":
                 self._newest_clock = max(self._newest_clock, tick)
+            if repeated and self.last_handled >= 0:
+                # the sim re-sent a tick: someone is still waiting, maybe on our last output (a
+                # lagged one too); re-sending it is harmless, receivers keep the first copy
+                self._resend = True
             for spec in specs:
                 k = tick + spec.lag
                 if self.first_tick is not None and k < self.next_tick:
-                    if topic_name == "clock" and tick == self.last_handled:
-                        self._resend = True  # the sim re-sent a tick we handled: our output got lost
                     continue
                 if runs_at(self.process, k):
                     # first valid message wins: a re-send is identical, a late forgery is ignored

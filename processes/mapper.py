@@ -522,6 +522,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from common.node import exit_process
+    from common.node import run_and_exit
 
-    exit_process(main())
+    run_and_exit(main)

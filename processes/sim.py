@@ -28,7 +28,8 @@ from common import messages
 from common.clock import DT_S, ns_to_tick, tick_to_ns
 from common.codec import decode
 from common.errors import CodecError, MessageRejected
-from common.node import READY_PREFIX, Context, Outbox, mesh_barrier, open_context, stop_on_shutdown_event
+from common.node import (FUTURE_WINDOW_TICKS, READY_PREFIX, Context, Outbox, mesh_barrier, open_context,
+                         stop_on_shutdown_event)
 from common.topics import (CLOCK_HZ, POSE_EVERY_TICKS, PROCESSES, SCAN_PERIOD, SUPERVISOR, TOPICS,
                            published_by)
 from common.geometry import yaw_from_quat
@@ -245,34 +246,47 @@ LOCKSTEP_TIMEOUT_S = 10.0  # [s] wall: then the watchdog brakes and the sim move
 
 
 class CommandInbox:
-    """cmd_vel by tick (lockstep) and the newest one (realtime); fed by the zenoh callback."""
+    """cmd_vel by tick (lockstep) and the newest one (realtime); fed by the zenoh callback. The
+    same checks as every process's inbox: decodable, finite, not stale, not from the future, the
+    first valid one per tick wins."""
 
     def __init__(self, drops):
         self.drops = drops
         self.cv = threading.Condition()
         self.by_tick: dict[int, tuple[float, float]] = {}
         self.latest: tuple[int, float, float] | None = None
+        self.current_tick = 0  # the tick the sim is at (set by its loop)
 
     def on_payload(self, raw: bytes) -> None:
+        msgtype = TOPICS["cmd_vel"].msgtype
         try:
-            msg = decode(raw, TOPICS["cmd_vel"].msgtype)
+            msg = decode(raw, msgtype)
             tick = ns_to_tick(messages.stamp_ns(msg))
+            bad = messages.non_finite_field(msg, msgtype)
             v, w = messages.twist_vw(msg)
-        except (CodecError, MessageRejected, AttributeError) as exc:
+        except (CodecError, MessageRejected, AttributeError, TypeError) as exc:
             self.drops.drop("cmd_vel", str(exc))
             return
+        if bad:
+            self.drops.drop("cmd_vel", f"non-finite {bad}")
+            return
         with self.cv:
-            self.by_tick[tick] = (v, w)
+            if tick < self.current_tick or tick > self.current_tick + FUTURE_WINDOW_TICKS:
+                self.drops.drop("cmd_vel", f"stamp of tick {tick} while at tick {self.current_tick}")
+                return
+            self.by_tick.setdefault(tick, (v, w))
             if self.latest is None or tick >= self.latest[0]:
                 self.latest = (tick, v, w)
             self.cv.notify_all()
 
     def wait(self, tick: int, timeout_s: float) -> tuple[float, float] | None:
         with self.cv:
+            self.current_tick = tick
             if not self.cv.wait_for(lambda: tick in self.by_tick, timeout_s):
                 return None
+            cmd = self.by_tick[tick]
             for k in [k for k in self.by_tick if k <= tick]:
-                cmd = self.by_tick.pop(k)
+                del self.by_tick[k]
             return cmd
 
 
@@ -430,6 +444,7 @@ def _wait_ready(ctx: Context, goal_seen: threading.Event, stop: threading.Event)
 
 def _command_for(ctx, commands: CommandInbox, outbox: Outbox, k: int, wall0: float, stop):
     if ctx.args.realtime:
+        commands.current_tick = max(0, k - int(ctx.scenario.robot.cmd_timeout_s * CLOCK_HZ))
         delay = wall0 + (k + 1) * DT_S - time.monotonic()
         if delay > 0:
             stop.wait(delay)
@@ -450,6 +465,6 @@ def _command_for(ctx, commands: CommandInbox, outbox: Outbox, k: int, wall0: flo
 
 
 if __name__ == "__main__":
-    from common.node import exit_process
+    from common.node import run_and_exit
 
-    exit_process(main())
+    run_and_exit(main)

@@ -14,8 +14,10 @@ scenario's goals in order by themselves (common/goals.py), and `arrived` means t
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -129,6 +131,7 @@ def run(argv=None) -> int:
         out = (args.out or Path("recordings") / run_id).resolve()
         out.mkdir(parents=True, exist_ok=True)
         (out / "trajectories").mkdir(exist_ok=True)
+        _clear_previous_run(out)
         (out / "scenario.json").write_text(json.dumps(to_dict(scenario), indent=2))
         listen = args.listen or [f"tcp/127.0.0.1:{free_port()}"]
         bus = Bus.open(connect=args.connect, listen=listen, namespace=args.namespace)
@@ -210,14 +213,14 @@ def run(argv=None) -> int:
     return 0 if summary["reached_goal"] and summary["collisions"] == 0 else 1
 
 
+_LIBC = ctypes.CDLL("libc.so.6", use_errno=True)  # loaded here: no dlopen in a forked child
+PR_SET_PDEATHSIG = 1
+
+
 def _die_with_parent() -> None:
     """In the child before exec: SIGINT when the supervisor dies (even by SIGKILL), so no process is
     left running and each still finishes its recording."""
-    import ctypes
-    import signal
-
-    PR_SET_PDEATHSIG = 1
-    ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGINT)
+    _LIBC.prctl(PR_SET_PDEATHSIG, signal.SIGINT)
 
 
 def _spawn(name: str, args, scenario_path: str, connect: str, out: Path, rid: str,
@@ -233,12 +236,24 @@ def _spawn(name: str, args, scenario_path: str, connect: str, out: Path, rid: st
         cmd.append("--realtime")
     if args.no_record:
         cmd.append("--no-record")
-    logf = open(out / f"{name}.log", "a" if instance else "w")
+    with open(out / f"{name}.log", "a" if instance else "w") as logf:  # the child keeps its copy
+        return _popen(cmd, logf)
+
+
+def _popen(cmd: list[str], logf) -> subprocess.Popen:
     # its own process group: Ctrl-C on the terminal reaches the supervisor, which stops the rest
     # headless offscreen GL for the sim's camera, chosen before mujoco is imported (a user's wins)
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     return subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, start_new_session=True, env=env,
                             preexec_fn=_die_with_parent)
+
+
+def _clear_previous_run(out: Path) -> None:
+    """A reused --out folder: an earlier run's recordings would be read back into this summary."""
+    for pattern in ("*.mcap", "*.rrd", "*.partial", "*.stats.json", "*.log", "summary.json",
+                    "trajectories/*.tum"):
+        for path in out.glob(pattern):
+            path.unlink()
 
 
 def _recover_unfinished(out: Path, log) -> list[str]:
