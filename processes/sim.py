@@ -271,8 +271,10 @@ class CommandInbox:
             self.drops.drop("cmd_vel", f"non-finite {bad}")
             return
         with self.cv:
-            if tick < self.current_tick or tick > self.current_tick + FUTURE_WINDOW_TICKS:
-                self.drops.drop("cmd_vel", f"stamp of tick {tick} while at tick {self.current_tick}")
+            if tick < self.current_tick:
+                return  # a re-send of a tick already stepped: the protocol's, not bad input
+            if tick > self.current_tick + FUTURE_WINDOW_TICKS:
+                self.drops.drop("cmd_vel", f"stamp of tick {tick} is from the future (at {self.current_tick})")
                 return
             self.by_tick.setdefault(tick, (v, w))
             if self.latest is None or tick >= self.latest[0]:
