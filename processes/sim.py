@@ -29,7 +29,7 @@ from common.clock import DT_S, ns_to_tick, tick_to_ns
 from common.codec import decode
 from common.errors import CodecError, MessageRejected
 from common.node import (FUTURE_WINDOW_TICKS, READY_PREFIX, Context, Outbox, mesh_barrier, open_context,
-                         stop_on_shutdown_event)
+                         stop_on_shutdown_event, wait_for_tokens)
 from common.topics import (CLOCK_HZ, POSE_EVERY_TICKS, PROCESSES, SCAN_PERIOD, SUPERVISOR, TOPICS,
                            published_by)
 from common.geometry import yaw_from_quat
@@ -431,17 +431,8 @@ def _run(ctx: Context, mcap, stop: threading.Event) -> int:
 
 def _wait_ready(ctx: Context, goal_seen: threading.Event, stop: threading.Event) -> bool:
     """Start ticking once every process has passed its mesh barrier and the goal is out."""
-    expected = set(PROCESSES) | {SUPERVISOR}
-    ready: set[str] = set()
-    ctx.bus.watch_alive(lambda name, alive: (ready.add if alive else ready.discard)(name), READY_PREFIX)
-    deadline = time.monotonic() + 30.0
-    while not (expected <= ready and goal_seen.is_set()):
-        if stop.is_set() or time.monotonic() > deadline:
-            ctx.log.error("not ready after 30 s: %s%s", ", ".join(sorted(expected - ready)),
-                          "" if goal_seen.is_set() else " (no goal_pose)")
-            return False
-        time.sleep(0.005)
-    return True
+    return wait_for_tokens(ctx.bus, READY_PREFIX, set(PROCESSES) | {SUPERVISOR}, stop, 30.0, ctx.log,
+                           "not ready", also=goal_seen.is_set, also_missing="no goal_pose")
 
 
 def _command_for(ctx, commands: CommandInbox, outbox: Outbox, k: int, wall0: float, stop):

@@ -35,7 +35,7 @@ from common.codec import decode, encode
 from common.config import to_dict
 from common.errors import CodecError, MessageRejected, ZenavError
 from common.node import (READY_PREFIX, RateLimitedLog, add_common_flags, mesh_barrier,
-                         scenario_from_flags, setup_logging)
+                         scenario_from_flags, setup_logging, wait_for_tokens)
 from common.report import summarize
 from common.scenario import builtin_names, load
 from common.sinks import McapSink, NullMcap, NullRerun, RerunSink, blueprint
@@ -301,17 +301,8 @@ def _from_monitor(summary: dict, monitor: Monitor, scenario, wall: float, out: P
 
 
 def _wait_ready(bus: Bus, stop, procs, log) -> bool:
-    ready: set[str] = set()
-    bus.watch_alive(lambda name, alive: (ready.add if alive else ready.discard)(name), READY_PREFIX)
-    deadline = time.monotonic() + READY_TIMEOUT_S
-    while not set(PROCESSES) <= ready:
-        if _died_at_start(procs, log):
-            return False
-        if stop.is_set() or time.monotonic() > deadline:
-            log.error("not ready: %s", ", ".join(sorted(set(PROCESSES) - ready)))
-            return False
-        time.sleep(0.01)
-    return True
+    return wait_for_tokens(bus, READY_PREFIX, set(PROCESSES), stop, READY_TIMEOUT_S, log, "not ready",
+                           abort=lambda: _died_at_start(procs, log))
 
 
 def _watch(args, scenario, monitor: Monitor, procs, stop, wall0: float, log, respawn, republish) -> str:
