@@ -131,14 +131,24 @@ def setup_logging(name: str) -> logging.Logger:
     return logging.getLogger(name)
 
 
-def stop_on_signals() -> threading.Event:
-    stop = threading.Event()
+def on_stop_signals(*events: threading.Event) -> None:
+    """SIGINT/SIGTERM set the events. Not from the handler itself: it runs in the main thread, maybe
+    while that thread holds an event's lock (inside wait or set), and a second signal re-enters it;
+    Event.set there deadlocked. A thread of its own sets them, once."""
+    fired: list[int] = []
 
     def handler(signum, frame):
-        stop.set()
+        fired.append(signum)
+        if len(fired) == 1:
+            threading.Thread(target=lambda: [e.set() for e in events], daemon=True).start()
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+
+
+def stop_on_signals() -> threading.Event:
+    stop = threading.Event()
+    on_stop_signals(stop)
     return stop
 
 

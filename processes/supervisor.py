@@ -35,7 +35,8 @@ from common.codec import decode, encode
 from common.config import to_dict
 from common.errors import CodecError, MessageRejected, ZenavError
 from common.node import (READY_PREFIX, RateLimitedLog, add_common_flags, mesh_barrier,
-                         scenario_from_flags, setup_logging, wait_for_tokens)
+                         on_stop_signals, scenario_from_flags, setup_logging,
+                         wait_for_tokens)
 from common.report import summarize
 from common.scenario import builtin_names, load
 from common.sinks import McapSink, NullMcap, NullRerun, RerunSink, blueprint
@@ -151,14 +152,7 @@ def run(argv=None) -> int:
     wall0 = time.monotonic()
     outcome = "error"
     try:
-        import signal
-
-        def on_signal(signum, frame):
-            interrupted.set()
-            stop.set()
-
-        signal.signal(signal.SIGINT, on_signal)
-        signal.signal(signal.SIGTERM, on_signal)
+        on_stop_signals(interrupted, stop)
         monitor = Monitor(log)
         bus.subscribe("events", monitor.on_event)
         bus.subscribe("ground_truth/odom", monitor.on_gt)
