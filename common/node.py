@@ -428,7 +428,7 @@ def run_process(name: str, doc: str, make_shell, argv=None) -> int:
         _loop(name, ctx, shell, inbox, outbox, stop)
         return 0
     finally:
-        _write_stats(ctx, outbox.published if "outbox" in locals() else 0)
+        write_stats(ctx, outbox.published if "outbox" in locals() else 0)
         mcap.close()
         ctx.rerun.close()
         ctx.bus.close()
@@ -474,7 +474,8 @@ def _loop(name, ctx, shell, inbox, outbox, stop) -> None:
     ctx.stats["resent"] = resent
 
 
-def _write_stats(ctx: Context, published: int) -> None:
+def write_stats(ctx: Context, published: int) -> None:
+    """<stem>.stats.json in the run folder: counters, drops per topic, what the shell added."""
     ctx.stats.update(published=published, dropped=ctx.drops.counts)
     if ctx.drops.counts:
         ctx.log.warning("dropped inputs: %s", ctx.drops.counts)

@@ -13,7 +13,7 @@ from common.codec import decode
 from common.goals import goals_visited
 from common.metrics import estimation_errors, path_metrics, write_tum
 from common.sinks import log_series, read_mcap
-from common.topics import ESTIMATE_MODES, TOPICS
+from common.topics import ESTIMATE_MODES
 
 
 def instance_files(mcap: Path) -> list[Path]:
@@ -39,10 +39,10 @@ def read_plans(mcap: Path, namespace: str) -> list[tuple[int, np.ndarray]]:
     last = None
     for path in instance_files(mcap):
         for _, msgtype, log_ns, raw in read_mcap(path, [f"/{namespace}/plan"]):
-            path = messages.path_xyyaw(decode(raw, msgtype))
-            if len(path) and (last is None or path.shape != last.shape or not np.array_equal(path, last)):
-                plans.append((ns_to_tick(log_ns), path))
-                last = path
+            plan = messages.path_xyyaw(decode(raw, msgtype))
+            if len(plan) and (last is None or plan.shape != last.shape or not np.array_equal(plan, last)):
+                plans.append((ns_to_tick(log_ns), plan))
+                last = plan
     return plans
 
 
@@ -91,9 +91,8 @@ def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: f
     from common.nees import add_to_summary  # heading errors, the EKF's NEES (issue 4)
     add_to_summary(out, namespace, gt_ticks, gt, estimation, rerun)
     plans = read_plans(out / "planner.mcap", namespace)
-    drive = gt_ticks <= end_tick
     completion = end_tick / CLOCK_HZ if arrived and ns_to_tick(arrived["t_ns"]) == end_tick else None
-    path = path_metrics(gt[drive, :3], gt_ticks[drive], plans, completion)
+    path = path_metrics(gt[:, :3], gt_ticks, plans, completion)
     summary = {
         "outcome": outcome,
         "interrupted": outcome in ("interrupted", "error") or "crashed" in outcome,
@@ -117,7 +116,7 @@ def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: f
         stats[f.name.removesuffix(".stats.json")] = json.loads(f.read_text())
     summary["process_stats"] = stats
     from common.footprint import navigation_figures  # clearance, planning time, replans (issue 6)
-    summary["navigation"] = navigation_figures(scenario, gt[drive, :3], stats.get("planner", {}))
+    summary["navigation"] = navigation_figures(scenario, gt[:, :3], stats.get("planner", {}))
     from common.mapquality import map_summary  # the map against ground truth, forks (issue 5)
     summary["map"] = map_summary(out, scenario, namespace)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))

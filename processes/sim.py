@@ -12,7 +12,6 @@ the newest cmd_vel; a stale one (> robot.cmd_timeout_s) makes the watchdog brake
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 import threading
@@ -29,7 +28,7 @@ from common.clock import DT_S, ns_to_tick, tick_to_ns
 from common.codec import decode
 from common.errors import CodecError, MessageRejected
 from common.node import (FUTURE_WINDOW_TICKS, READY_PREFIX, Context, Outbox, mesh_barrier, open_context,
-                         stop_on_shutdown_event, wait_for_tokens)
+                         stop_on_shutdown_event, wait_for_tokens, write_stats)
 from common.topics import (CLOCK_HZ, POSE_EVERY_TICKS, PROCESSES, SCAN_PERIOD, SUPERVISOR, TOPICS,
                            published_by)
 from common.geometry import yaw_from_quat
@@ -422,10 +421,8 @@ def _run(ctx: Context, mcap, stop: threading.Event) -> int:
         ctx.stats["tick_latency_ms"] = dict(zip(("p50", "p90", "p99", "max"),
                                                 np.percentile(lat_ms, [50, 90, 99, 100]).round(3).tolist()))
         ctx.stats["loop_wall_s"] = round(time.monotonic() - wall0, 3)
-    ctx.stats.update(ticks=core.tick, stale_commands=stale, collisions=core.collisions,
-                     dropped=ctx.drops.counts, published=outbox.published)
-    if isinstance(ctx.args.out, Path) and not ctx.args.no_record:
-        (ctx.args.out / "sim.stats.json").write_text(json.dumps(ctx.stats, indent=2))
+    ctx.stats.update(ticks=core.tick, stale_commands=stale, collisions=core.collisions)
+    write_stats(ctx, outbox.published)
     return 0
 
 
