@@ -268,10 +268,18 @@ class Inbox:
             return out
 
     def take_latest(self, timeout_s: float) -> tuple[int, dict] | None:
-        """Realtime: on a clock newer than the last handled, the newest of every input held."""
+        """Realtime: on a clock newer than the last handled, at a tick this process runs at, the
+        newest of every input held, once every unlagged input has come at least once (a lagged
+        one the shell does without, as after a lockstep restart)."""
+        needed = [i for i in self.inputs if i.lag == 0 or i.latched]
+
+        def ready() -> bool:
+            tick = self._latest.get("clock", (-1,))[0]
+            return (tick > self.last_handled and runs_at(self.process, tick)
+                    and all(i.topic in (self._latched if i.latched else self._latest) for i in needed))
+
         with self._cv:
-            if not self._cv.wait_for(lambda: self._latest.get("clock", (-1,))[0] > self.last_handled,
-                                     timeout_s):
+            if not self._cv.wait_for(ready, timeout_s):
                 return None
             tick = self._latest["clock"][0]
             out = {n: m for n, (_, m) in self._latest.items()}

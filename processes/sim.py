@@ -242,6 +242,21 @@ class SimCore:
 # ---- shell --------------------------------------------------------------------------------------
 RESEND_AFTER_S = 0.5  # [s] wall: re-send tick k when cmd_vel k has not come back by then
 LOCKSTEP_TIMEOUT_S = 10.0  # [s] wall: then the watchdog brakes and the sim moves on
+# The watchdog brakes at this share of robot.max_linear_decel_mps2. Braking the wheels at the full
+# limit, the chassis pitches about the axle onto its front caster and the soft wheel contacts creep:
+# ground truth (base_link) then decelerates at 1.5-1.7x the wheels' rate for ~0.1 s (commanded
+# 2.0 m/s^2: 3.0 m/s^2 over 83 ms; commanded 1.2: 2.0), so 0.6 keeps the robot's measured
+# deceleration within the limit (tests/integration/test_watchdog.py).
+WATCHDOG_DECEL_SHARE = 0.6
+WATCHDOG_LANDING_S = 0.1  # [s] the last ~0.1 m/s decay exponentially: an abrupt end rocks the robot backwards
+
+
+def watchdog_command(v_applied: float, robot) -> tuple[float, float]:
+    """(v, w) that brakes from `v_applied` [m/s] at WATCHDOG_DECEL_SHARE of the deceleration limit,
+    easing off near standstill; the turn rate goes to 0 at the angular limit (DiffDrive.limit)."""
+    speed = abs(v_applied)
+    dv = min(WATCHDOG_DECEL_SHARE * robot.max_linear_decel_mps2, speed / WATCHDOG_LANDING_S) * DT_S
+    return (math.copysign(speed - dv, v_applied) if speed - dv > 1e-3 else 0.0), 0.0
 
 
 class CommandInbox:
@@ -406,7 +421,7 @@ def _run(ctx: Context, mcap, stop: threading.Event) -> int:
         latencies.append(time.perf_counter() - clock_sent)
         if cmd is None:
             stale += 1
-            cmd = (0.0, 0.0)  # watchdog: brake within the deceleration limit
+            cmd = watchdog_command(core.drive.v, sc.robot)  # brake within the deceleration limit
         for body in core.step(*cmd):
             ctx.log.warning("collision with %s at t=%.2f s", body, core.tick * DT_S)
             outbox.publish("events", messages.event("collision", tick_to_ns(core.tick), "sim",

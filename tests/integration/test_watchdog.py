@@ -1,0 +1,190 @@
+"""The sim's watchdog in a real realtime run: the controller is SIGKILLed while the robot cruises;
+with no fresh cmd_vel the sim brakes within the deceleration limit, nothing is hit, the supervisor
+restarts the controller and the run still reaches the goal with readable recordings."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from common import messages
+from common.bus import Bus
+from common.clock import DT_S, ns_to_tick
+from common.codec import decode
+from common.scenario import load
+from common.sinks import mcap_is_complete, read_mcap
+from common.topics import TOPICS
+from processes.sim import WATCHDOG_DECEL_SHARE
+
+REPO = Path(__file__).resolve().parents[2]
+ENV = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
+CRUISE_TICKS = 15  # [ticks] at cruise speed in a row before the kill (0.25 s: not a passing peak)
+STOPPED_MPS = 0.02  # [m/s] ground-truth speed taken as standing still
+# [ticks] beyond cmd_timeout_s + v / (the watchdog's deceleration): its easing off near standstill
+# (~5 ticks), the wheel servo's lag (~1) and the sim running a few ticks ahead of the last stamp
+STOP_SLACK_TICKS = 10
+# Deceleration is measured as a central difference of ground-truth (signed, forward) speed over
+# DECEL_HALF_WINDOW ticks each side (5 ticks, 83 ms): one-tick differences carry the chassis' pitch
+# on its soft contacts (a one-tick peak ~1.4x the five-tick one). DECEL_TOL_MPS2, 10 % of the
+# 2 m/s^2 limit: the same pitch transient at the onset of braking, which varies a few percent with
+# the robot's turn and speed at the kill (the pure core gives 2.00 m/s^2 for the watchdog's ramp;
+# the old ramp at the full limit measured 3.0, a step to zero ~48).
+DECEL_HALF_WINDOW = 2
+DECEL_TOL_MPS2 = 0.2
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for_line(path: Path, text: str, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if path.exists() and text in path.read_text(errors="replace"):
+            return True
+        time.sleep(0.2)
+    return False
+
+
+def pids_of(pattern: str) -> list[int]:
+    found = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True).stdout.split()
+    return [int(p) for p in found]
+
+
+class Tap:
+    """What the bus carries, as the sim sees it: (wall time, raw) per topic; decoding happens on the
+    test's thread so the callback never holds up a publisher (they block rather than drop)."""
+
+    def __init__(self, bus: Bus, topic_names: list[str]):
+        self.lock = threading.Lock()
+        self.raw: dict[str, list[tuple[float, bytes]]] = {n: [] for n in topic_names}
+        for n in topic_names:
+            bus.subscribe(n, self._on(n))
+
+    def _on(self, name: str):
+        def on_payload(raw: bytes) -> None:
+            with self.lock:
+                self.raw[name].append((time.monotonic(), raw))
+        return on_payload
+
+    def take(self, name: str) -> list[tuple[float, bytes]]:
+        with self.lock:
+            return list(self.raw[name])
+
+
+def gt_from_mcap(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(ticks, (x, y, yaw, v, w) per tick) of the sim's ground truth, one row per tick."""
+    rows = {}
+    msgtype = TOPICS["ground_truth/odom"].msgtype
+    for topic, _, log_ns, raw in read_mcap(path):
+        if topic.endswith("/ground_truth/odom"):
+            rows.setdefault(ns_to_tick(log_ns), messages.odometry_state(decode(raw, msgtype)))
+    ticks = np.array(sorted(rows))
+    return ticks, np.array([rows[k] for k in ticks])
+
+
+def test_the_watchdog_stops_the_robot_within_the_decel_limit_when_the_controller_is_killed(tmp_path):
+    robot = load("default").robot
+    cruise = load("default").controller.cruise_speed_mps
+    out = tmp_path / "watchdog"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    proc = subprocess.Popen([sys.executable, "-m", "processes.supervisor", "run", "--realtime",
+                             "--scenario", "default", "--listen", endpoint, "--out", str(out), "--quiet"],
+                            cwd=REPO, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert wait_for_line(out / "sim.log", "all processes ready", 120), "the run did not start"
+        with Bus.open(connect=[endpoint]) as bus:
+            tap = Tap(bus, ["ground_truth/odom", "cmd_vel"])
+            # wait until the robot cruises: ground-truth speed near cruise for CRUISE_TICKS in a row
+            deadline, seen, run_len = time.monotonic() + 90, 0, 0
+            while run_len < CRUISE_TICKS:
+                assert time.monotonic() < deadline and proc.poll() is None, "the robot never cruised"
+                gt = tap.take("ground_truth/odom")
+                for _, raw in gt[seen:]:
+                    v = messages.odometry_state(decode(raw, TOPICS["ground_truth/odom"].msgtype))[3]
+                    run_len = run_len + 1 if v >= 0.95 * cruise else 0
+                seen = len(gt)
+                time.sleep(0.02)
+            victims = pids_of(f"processes.controller .*{out}")
+            assert len(victims) == 1, victims
+            os.kill(victims[0], signal.SIGKILL)
+            killed_at = time.monotonic()
+            time.sleep(0.3)  # what was in flight at the kill lands
+            before = [ns_to_tick(messages.stamp_ns(decode(raw, TOPICS["cmd_vel"].msgtype)))
+                      for wall, raw in tap.take("cmd_vel") if wall <= killed_at + 0.3]
+        stdout, stderr = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert "controller vanished" in stderr and "restart 1/3" in stderr, stderr
+    assert proc.returncode == 0, stdout + stderr
+    last_cmd = max(before)
+
+    # the restarted controller's first command comes after the robot stood still, so the stop below
+    # is the watchdog's alone
+    restarted = sorted(ns_to_tick(log_ns) for topic, _, log_ns, _ in read_mcap(out / "controller.1.mcap")
+                       if topic.endswith("/cmd_vel"))
+    assert restarted, "the restarted controller sent no cmd_vel"
+    ticks, gt = gt_from_mcap(out / "sim.mcap")
+    assert np.all(np.diff(ticks) == 1), "the sim's ground truth has gaps"
+    idx = {int(k): i for i, k in enumerate(ticks)}
+    timeout_ticks = int(round(robot.cmd_timeout_s / DT_S))
+    v_brake = float(np.max(np.abs(gt[idx[last_cmd]:idx[last_cmd + timeout_ticks] + 1, 3])))
+    assert v_brake >= 0.9 * cruise, f"not cruising when the commands stopped ({v_brake:.2f} m/s)"
+    window = gt[idx[last_cmd]:idx[restarted[0]]]
+    still = np.flatnonzero(np.abs(window[:, 3]) < STOPPED_MPS)
+    assert len(still), f"the robot never stopped before the restart (min speed {np.abs(window[:, 3]).min():.3f})"
+    stop_ticks = int(still[0])
+    watchdog_decel = WATCHDOG_DECEL_SHARE * robot.max_linear_decel_mps2
+    bound_ticks = timeout_ticks + int(np.ceil(v_brake / watchdog_decel / DT_S)) + STOP_SLACK_TICKS
+    stop_m = float(np.hypot(*(window[stop_ticks, :2] - window[0, :2])))
+    assert stop_ticks <= bound_ticks, f"stopped {stop_ticks} ticks after the last cmd_vel (bound {bound_ticks})"
+    assert np.all(np.abs(window[stop_ticks:, 3]) < 2 * STOPPED_MPS), "the robot crept on after stopping"
+
+    # deceleration over the watchdog's window, from ground-truth speed (a central difference)
+    v = window[:, 3] * np.sign(window[0, 3])
+    n = DECEL_HALF_WINDOW
+    decel = -(v[2 * n:] - v[:-2 * n]) / (2 * n * DT_S)
+    peak = float(decel.max())
+    print(f"watchdog: last cmd_vel tick {last_cmd}, v {v_brake:.3f} m/s, stopped after {stop_ticks} ticks "
+          f"({stop_ticks * DT_S:.3f} s, bound {bound_ticks * DT_S:.3f} s) and {stop_m:.3f} m; peak decel "
+          f"{peak:.3f} m/s^2 (limit {robot.max_linear_decel_mps2}); restart's first cmd_vel tick {restarted[0]}")
+    assert peak <= robot.max_linear_decel_mps2 + DECEL_TOL_MPS2, f"braked at {peak:.2f} m/s^2"
+    assert peak >= 0.9 * watchdog_decel, f"the watchdog hardly braked ({peak:.2f} m/s^2)"
+
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["reached_goal"] is True and summary["collisions"] == 0
+    sim_events = [messages.event_fields(decode(raw, TOPICS["events"].msgtype))["kind"]
+                  for topic, _, _, raw in read_mcap(out / "sim.mcap") if topic.endswith("/events")]
+    assert "collision" not in sim_events
+    assert json.loads((out / "sim.stats.json").read_text())["stale_commands"] >= timeout_ticks
+
+    # every recording is whole, decodes, and passes rerun's check (the killed controller's recovered)
+    assert "controller.mcap" in summary["recovered_recordings"]
+    rerun = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
+    assert rerun, "the rerun CLI ships with rerun-sdk and must be on PATH"
+    mcaps = sorted(out.glob("*.mcap"))
+    assert {p.stem for p in mcaps} >= {"sim", "estimator", "mapper", "planner", "controller", "controller.1"}
+    for path in mcaps:
+        assert mcap_is_complete(path), path
+        n_msgs = 0
+        for topic, msgtype, _, raw in read_mcap(path):
+            decode(raw, msgtype)
+            n_msgs += 1
+        assert n_msgs > 0, path
+        check = subprocess.run([rerun, "mcap", "check", str(path)], capture_output=True, text=True)
+        assert check.returncode == 0, check.stdout + check.stderr
