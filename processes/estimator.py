@@ -268,6 +268,7 @@ class Shell:
         self.core = EstimatorCore(ctx.scenario.ekf, ctx.scenario.start_pose)
         self.last_tick = {"odom": -1, "imu": -1}
         self.fresh = True
+        self.handled = -1  # the last tick stepped
 
     def _input(self, inputs: dict, name: str, tick: int, convert):
         """A message of this tick converted, or None (absent, repeated, unusable: counted, logged)."""
@@ -303,6 +304,12 @@ class Shell:
             self.ctx.log.warning("joined at tick %d: re-initialised every estimate from the latest "
                                  "odometry (%.2f, %.2f, %.2f)", tick, *odom[:3])
         self.fresh = False
+        if self.ctx.args.realtime and self.handled >= 0:
+            # realtime hands over the newest clock: the ticks this process was late for are
+            # predicted through without inputs, else the motion over them is lost (~0.2 m a run)
+            for _ in range(tick - self.handled - 1):
+                self.core.step(None, None, cmd)
+        self.handled = tick
         states, report = self.core.step(odom, gyro, cmd)
         log = self.ctx.log
         for sensor in report.rejected:
