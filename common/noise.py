@@ -5,9 +5,11 @@ profiles (common/scenario.py NOISE_PROFILES) only choose parameter values; the m
 whatever is non-zero:
 
 - wheel odometry from the encoders: quantisation to `encoder_counts_per_rev`, white noise on each
-  wheel's angle increment, a wheel-radius error per wheel (odometry assumes the nominal radius, the
-  wheel rolls as if it were off by that fraction), slip on turns (the differential part of the
-  increments over-reported by `slip_turn_fraction`, plus `slip_turn_sigma` of it as noise);
+  wheel's angle increment, slip on turns (the differential part of the increments over-reported by
+  `slip_turn_fraction`, plus `slip_turn_sigma` of it as noise). A wheel-radius error is not an
+  odometry error here but the wheel's: common/world.py builds each wheel R (1 + e), and both the
+  drive's command conversion and the odometry assume R, so the robot drifts off its commands and
+  the odometry does not see it (as on a real robot, where dead reckoning shares the error);
 - or, with `odom_from = "ground_truth"` (the study's simulation), the true pose and twist plus
   white noise, which does not accumulate;
 - gyro and accelerometer: white noise, a constant bias, and a bias random walk (rate random walk:
@@ -37,7 +39,6 @@ class WheelOdometry:
 
     def __init__(self, noise, robot, start_xyyaw, angles0: np.ndarray, rng: np.random.Generator):
         self.noise, self.robot, self.rng = noise, robot, rng
-        self.scale = np.array([1.0 + noise.wheel_radius_error_left, 1.0 + noise.wheel_radius_error_right])
         self._prev = quantise(angles0, noise.encoder_counts_per_rev)
         self.state = np.array([*start_xyyaw, 0.0, 0.0], dtype=float)
 
@@ -45,7 +46,7 @@ class WheelOdometry:
         """(left, right) wheel angle increments [rad] as the odometry sees them this tick."""
         n = self.noise
         reading = quantise(angles, n.encoder_counts_per_rev)
-        dphi = (reading - self._prev) * self.scale
+        dphi = reading - self._prev
         self._prev = reading
         if n.encoder_sigma_rad > 0:
             dphi = dphi + self.rng.normal(0.0, n.encoder_sigma_rad, 2)

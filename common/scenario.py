@@ -155,7 +155,7 @@ class Noise:
     odom_from: str | None = None  # encoders: dead-reckoned wheels; ground_truth: true pose + white noise
     encoder_counts_per_rev: int | None = None  # 0 = exact angles
     encoder_sigma_rad: float | None = None  # [rad] white, per tick per wheel increment
-    wheel_radius_error_left: float | None = None  # fraction: the wheel rolls as if R (1 + e)
+    wheel_radius_error_left: float | None = None  # fraction: the wheel is R (1 + e); all else assumes R
     wheel_radius_error_right: float | None = None
     slip_turn_fraction: float | None = None  # fraction of the yaw increment over-reported
     slip_turn_sigma: float | None = None  # its white part, per tick

@@ -132,6 +132,16 @@ def build_spec(scenario):
         world.add_geom(name=sol.name, type=mujoco.mjtGeom.mjGEOM_BOX, size=list(sol.half),
                        pos=list(sol.center), quat=[math.cos(sol.yaw / 2), 0, 0, math.sin(sol.yaw / 2)],
                        rgba=list(sol.rgba), group=OBSTACLE_GROUP)
+    # A wheel-radius error is a property of the wheel: the real wheel rolls R (1 + e) per radian,
+    # while the drive's command conversion and the odometry both assume the nominal R.
+    r = scenario.robot.wheel_radius_m
+    for side, e in (("left", scenario.noise.wheel_radius_error_left),
+                    ("right", scenario.noise.wheel_radius_error_right)):
+        if e:
+            geom = spec.geom(f"wheel_{side}")
+            geom.size = [r * (1 + e), geom.size[1], r * (1 + e)]
+            body = spec.body(f"wheel_{side}")
+            body.pos = [body.pos[0], body.pos[1], r * (1 + e)]
     x, y, yaw = scenario.start_pose
     chassis = spec.body("chassis")
     chassis.pos = [x, y, 0.0]

@@ -131,17 +131,32 @@ def test_encoder_quantisation_is_whole_counts():
     assert abs(dist(odom) - dist(clean)) <= 2 * unit + 1e-9
 
 
-def test_wheel_radius_error_scales_distance_and_makes_heading_drift():
+def test_wheel_radius_error_moves_the_robot_and_the_odometry_does_not_see_it():
     el, er = 0.01, -0.02
-    core = core_with({"wheel_radius_error_left": el, "wheel_radius_error_right": er})
-    odom, clean = drive(core, 0.6, 0.0, 400)
-    dist, dist_clean = np.sum(odom[:, 3]) / 60, np.sum(clean[:, 3]) / 60
-    assert math.isclose(dist / dist_clean, 1 + (el + er) / 2, rel_tol=1e-6)
+
+    def run(noise):
+        core = core_with(noise)
+        truth, odom = [core.ground_truth()], []
+        for _ in range(400):
+            core.step(0.6, 0.0)
+            truth.append(core.ground_truth())
+            odom.append(core.odom.copy())
+        return core, np.array(truth), np.array(odom)
+
+    core, truth, odom = run({"wheel_radius_error_left": el, "wheel_radius_error_right": er})
+    _, plain, _ = run({})
     r = core.scenario.robot
-    # yaw drift = sum over ticks of R (e_r dphi_r - e_l dphi_l) / L, with dphi ~ ds / R straight ahead
-    expected = (er - el) * dist_clean / r.wheel_separation_m
-    drift = wrap_angle(odom[-1, 2] - clean[-1, 2])
-    assert abs(drift - expected) < 0.02 * abs(expected)
+    arc = np.hypot(*np.diff(truth[:, :2], axis=0).T).sum()
+    plain_arc = np.hypot(*np.diff(plain[:, :2], axis=0).T).sum()
+    # the wheels are built R (1 + e): for the same wheel angles the robot rolls (1 + mean e) further
+    assert math.isclose(arc / plain_arc, 1 + (el + er) / 2, rel_tol=1e-3)
+    # and turns by R (e_r dphi_r - e_l dphi_l) / L, dphi ~ ds / R straight ahead; the odometry,
+    # which assumes R, reports the commanded straight line
+    odom_dist = np.sum(odom[:, 3]) / 60
+    expected = (er - el) * odom_dist / r.wheel_separation_m
+    turned = wrap_angle(truth[-1, 2] - truth[0, 2]) - wrap_angle(plain[-1, 2] - plain[0, 2])
+    assert abs(turned - expected) < 0.05 * abs(expected)
+    assert abs(wrap_angle(odom[-1, 2] - truth[0, 2])) < 0.1 * abs(expected)
 
 
 def test_slip_on_turns_over_reports_rotation():
