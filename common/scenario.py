@@ -202,6 +202,8 @@ class EkfParams:
     # odometry's yaw rate lags the chassis and under-reports turns (scrub, slip): it is trusted far
     # less than the gyro, and less the faster the robot turns
     odom_w_sigma_radps: float = 0.1  # [rad/s]
+    # [rad/s] with both encoders still (v = w = 0 exactly): the chassis is not turning; 0: off
+    odom_w_sigma_at_rest_radps: float = 0.002
     odom_w_sigma_per_radps: float = 0.5  # yaw-rate error per unit yaw rate
     odom_w_sigma_per_mps: float = 0.1  # [rad/m] per unit speed (unequal wheel radii); at rest it is exact
     gyro_sigma_radps: float = 0.01  # [rad/s]

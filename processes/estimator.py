@@ -7,7 +7,8 @@ Publishes at every tick: estimate/ekf, estimate/odom_only, estimate/dead_reckoni
 - odometry only passes the wheel odometry through;
 - the EKF over [x, y, yaw, v, w, b_g] (b_g: the gyro's bias) updates the rates sequentially from
   odometry (v, w) and from the gyro (w + b_g), each with its own noise, then moves the pose with them
-  (unicycle, midpoint rule, and its Jacobian). Angle residuals wrapped, Joseph-form covariance,
+  (unicycle, midpoint rule, and its Jacobian); the rate updates leave the pose alone (Schmidt
+  consider update, covariance kept exact by the Joseph form). Angle residuals wrapped, Joseph-form covariance,
   Mahalanobis gating (rejections counted per sensor and logged). An input that is missing, NaN or
   gated out is not fused: the filter predicts only, and one missing for `ekf.silent_after_s` is
   flagged silent (logged, counted, and in estimator.stats.json). `ekf.odom_mode = "velocity"` fuses
@@ -30,6 +31,7 @@ from common.topics import LIVE_EVERY_TICKS
 
 X, Y, YAW, V, W, BIAS = range(6)  # the state [x [m], y [m], yaw [rad], v [m/s], w [rad/s], b_g [rad/s]]
 N_STATE = 6
+POSE = (X, Y, YAW)
 SENSORS = ("odom", "gyro")
 
 
@@ -93,9 +95,11 @@ class Ekf:
         self.P = F @ self.P @ F.T + Q
         self.P = (self.P + self.P.T) / 2
 
-    def update(self, z: np.ndarray, H: np.ndarray, R: np.ndarray, angle_rows=()) -> Update:
+    def update(self, z: np.ndarray, H: np.ndarray, R: np.ndarray, angle_rows=(), consider=()) -> Update:
         """Linear update; rows of z listed in angle_rows are wrapped residuals. Gated: an innovation
-        whose squared Mahalanobis distance exceeds chi2(len(z)).ppf(gate_probability) is not fused."""
+        whose squared Mahalanobis distance exceeds chi2(len(z)).ppf(gate_probability) is not fused.
+        States listed in `consider` are not moved by this measurement (Schmidt's consider update:
+        their gain rows are zero); the Joseph form keeps P the true covariance of that gain."""
         y = np.asarray(z, dtype=float) - H @ self.x
         for row in angle_rows:
             y[row] = wrap_angle(y[row])
@@ -105,6 +109,8 @@ class Ekf:
             self.last = Update(y, S, d2, False)
             return self.last
         K = np.linalg.solve(S, H @ self.P).T  # P H^T S^-1 (S and P symmetric)
+        if len(consider):
+            K[list(consider)] = 0.0
         self.x = self.x + K @ y
         self.x[YAW] = wrap_angle(self.x[YAW])
         # Joseph form: stays symmetric positive definite even with a suboptimal gain or round-off.
@@ -173,6 +179,10 @@ class EstimatorCore:
         while turning) and to the speed (unequal wheel radii), and is exact at rest, where it pins
         the gyro bias: sigma_w^2 = sigma_w0^2 + (k_w w)^2 + (k_v v)^2."""
         p = self.params
+        if v_measured == 0.0 and w_measured == 0.0 and p.odom_w_sigma_at_rest_radps > 0:
+            # both encoders still: the chassis is not turning (zero-velocity update); the gyro
+            # then reads its bias alone
+            return np.diag([p.odom_v_sigma_mps**2, p.odom_w_sigma_at_rest_radps**2])
         sw2 = (p.odom_w_sigma_radps**2 + (p.odom_w_sigma_per_radps * w_measured) ** 2
                + (p.odom_w_sigma_per_mps * v_measured) ** 2)
         return np.diag([p.odom_v_sigma_mps**2, sw2])
@@ -196,11 +206,16 @@ class EstimatorCore:
             # rates first: odometry's and the gyro's rates are over (t_k-1, t_k], the interval the
             # pose is then moved over; moving the pose with the previous tick's rates would lag a tick.
             self.ekf.predict(lambda x: x, np.eye(N_STATE), self.Q_rates * DT_S)
+            # The rates say how the robot moves now, not where it is: they do not move the pose
+            # (consider states). Through the pose's correlation with the gyro bias, a turn's worth
+            # of scrubbing odometry (an error that persists, fused as if white) would otherwise
+            # shift the position by tens of cm in a second (seen on `long`: 0.5 m standing still).
             if odom is not None:
                 fused["odom"] = self._fuse("odom", odom[[V, W]], H_ODOM_RATES, self.R_odom_rates(odom[V], odom[W]),
-                                           report)
+                                           report, consider=POSE)
             if gyro_z is not None:
-                fused["gyro"] = self._fuse("gyro", np.array([gyro_z]), H_GYRO, self.R_gyro, report)
+                fused["gyro"] = self._fuse("gyro", np.array([gyro_z]), H_GYRO, self.R_gyro, report,
+                                           consider=POSE)
             F = unicycle_jacobian(self.ekf.x, DT_S)
             self.ekf.predict(lambda x: unicycle(x, DT_S), F, self._Q_pose(self.ekf.x[V]))
             if self.params.odom_mode == "pose" and odom is not None and fused["odom"]:
@@ -217,8 +232,8 @@ class EstimatorCore:
                  "odom_only": (self.odom_only.copy(), zero),
                  "dead_reckoning": (self.dead_reckoning.copy(), zero)}, report)
 
-    def _fuse(self, sensor: str, z, H, R, report: StepReport, angle_rows=()) -> bool:
-        u = self.ekf.update(z, H, R, angle_rows)
+    def _fuse(self, sensor: str, z, H, R, report: StepReport, angle_rows=(), consider=()) -> bool:
+        u = self.ekf.update(z, H, R, angle_rows, consider)
         if not u.accepted:
             self.health[sensor].rejected += 1
             report.rejected.append(sensor)

@@ -78,6 +78,44 @@ def test_one_core_step_equals_the_sequence_written_out():
     assert np.allclose(core.ekf.P, P, atol=1e-12, rtol=0)
 
 
+def test_rate_updates_leave_the_pose_alone_and_P_is_the_joseph_covariance_of_that_gain():
+    """After driving, the pose is correlated with the rates and the bias; a rate update must still
+    not move it (consider states), and P must be the exact covariance of the zeroed gain."""
+    p = EkfParams()
+    core = EstimatorCore(p, (0.0, 0.0, 0.0))
+    for k in range(300):
+        core.step(np.array([0, 0, 0, 0.8, 0.3]), 0.3 + 0.002, (0.8, 0.3))
+    ekf = core.ekf
+    assert abs(ekf.P[1, BIAS]) > 1e-7  # the pose does depend on the bias by now
+    x, P = ekf.x.copy(), ekf.P.copy()
+    R = np.array([[p.gyro_sigma_radps**2]])
+    z = H_GYRO @ x + 0.02
+    ekf.update(z, H_GYRO, R, consider=(0, 1, 2))
+    assert np.array_equal(ekf.x[:3], x[:3])
+    assert ekf.x[BIAS] != x[BIAS]
+    K = P @ H_GYRO.T / (H_GYRO @ P @ H_GYRO.T + R)[0, 0]
+    K[:3] = 0.0
+    A = np.eye(N_STATE) - K @ H_GYRO
+    assert np.allclose(ekf.P, A @ P @ A.T + K @ R @ K.T, atol=1e-15, rtol=1e-9)
+    np.linalg.cholesky(ekf.P)
+
+
+def test_at_rest_the_gyro_bias_is_read_off_the_gyro():
+    """Zero-velocity update: with both encoders still the chassis is not turning."""
+    rng = np.random.default_rng(5)
+    bias = 0.003
+    core = EstimatorCore(EkfParams(), (0.0, 0.0, 0.0))
+    for _ in range(int(20 / DT_S)):
+        core.step(np.zeros(5), bias + rng.normal(0, EkfParams().gyro_sigma_radps), (0.0, 0.0))
+    # 1200 gyro samples of 0.01 rad/s: the mean is good to 0.0003 (1 sigma)
+    assert core.ekf.x[BIAS] == pytest.approx(bias, abs=0.001)
+    assert abs(core.ekf.x[2]) < 1e-3  # and the heading did not wander with the biased gyro
+    off = EstimatorCore(dataclasses.replace(EkfParams(), odom_w_sigma_at_rest_radps=0.0), (0.0, 0.0, 0.0))
+    for _ in range(int(20 / DT_S)):
+        off.step(np.zeros(5), bias + rng.normal(0, EkfParams().gyro_sigma_radps), (0.0, 0.0))
+    assert abs(off.ekf.x[BIAS] - bias) > 2 * abs(core.ekf.x[BIAS] - bias)
+
+
 def test_joseph_update_keeps_P_symmetric_positive_definite_over_random_steps():
     rng = np.random.default_rng(3)
     ekf = Ekf(np.array([0.0, 0.0, 0.0, 0.5, 0.1, 0.0]), np.eye(N_STATE) * 1e-4)
