@@ -119,14 +119,15 @@ class PlannerCore:
                goal: tuple[float, float, float], v: float = 0.0) -> PlanResult:
         """One plan tick: cost (H, W) int8 costmap, pose and goal (x, y, yaw), speed v [m/s]."""
         fp = self.footprint(cost, grid)
-        i = 0
+        i = 0  # the plan's pose nearest the robot: the committed stretch starts there
         reason = ""
+        if self.path is not None:
+            i = int(np.argmin(np.linalg.norm(self.path[:, :2] - np.asarray(pose[:2]), axis=1)))
         if self.path is None:
             reason = "no plan"
         elif goal != self.goal:
             reason = "new goal"
         else:
-            i = int(np.argmin(np.linalg.norm(self.path[:, :2] - np.asarray(pose[:2]), axis=1)))
             if point_to_polyline_distance(np.array([pose[:2]]), self.path[:, :2])[0] > self.params.replan_off_plan_m:
                 reason = "off the plan"
             else:

@@ -143,6 +143,17 @@ def test_planner_core_replans_for_a_new_goal_and_when_off_the_plan():
     assert pc.goal == new_goal and result.path[-1, 2] == pytest.approx(math.pi / 2)
 
 
+def test_a_new_goal_while_driving_keeps_the_stretch_ahead_of_the_robot_not_the_plans_start():
+    pc = core()
+    pc.update(costmap([]), GRID, START, GOAL)
+    mid = pc.path[len(pc.path) // 2]
+    pose = (float(mid[0]), float(mid[1]), float(mid[2]))
+    result = pc.update(costmap([]), GRID, pose, (8.5, 6.0, math.pi / 2), v=0.8)
+    assert (result.status, result.reason) == ("replanned", "new goal")
+    # the committed head is what the robot drives before it could stop: it starts where it is
+    assert np.hypot(*(result.path[0, :2] - mid[:2])) < 0.1
+
+
 def test_resample_spaces_points_evenly_and_keeps_every_vertex():
     poly = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 0.55], [1.0, 0.55], [3.0, 2.0]])
     xy = resample(poly, 0.2)
