@@ -49,8 +49,14 @@ def path_metrics(gt: np.ndarray, gt_ticks: np.ndarray, plans: list[tuple[int, np
     dev = dev[np.isfinite(dev)]
     steps = np.linalg.norm(np.diff(gt[:, :2], axis=0), axis=1)
     dyaw = np.abs(wrap_angle(np.diff(gt[:, 2])))
-    first = plans[0][1] if plans else np.zeros((0, 3))
-    planned = float(np.linalg.norm(np.diff(first[:, :2], axis=0), axis=1).sum()) if len(first) else 0.0
+    # the route as first planned: the first plan to each goal in turn (a replan to the same goal
+    # is not a new leg), summed
+    planned, last_end = 0.0, None
+    for _, plan in plans:
+        end = tuple(np.round(plan[-1, :2], 3))
+        if end != last_end:
+            planned += float(np.linalg.norm(np.diff(plan[:, :2], axis=0), axis=1).sum())
+            last_end = end
     has = len(dev) > 0
     return {
         "mean_dev_m": float(dev.mean()) if has else None,
