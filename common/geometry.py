@@ -28,6 +28,18 @@ def transform_points(world_from_base: tuple[float, float, float], pts: np.ndarra
     return np.column_stack((x + c * pts[:, 0] - s * pts[:, 1], y + s * pts[:, 0] + c * pts[:, 1]))
 
 
+def compose(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
+    """SE2 a * b: the pose b (in a's frame) expressed in the frame a is given in."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return (a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], float(wrap_angle(a[2] + b[2])))
+
+
+def invert(a: tuple[float, float, float]) -> tuple[float, float, float]:
+    """SE2 inverse: compose(invert(a), a) is the identity."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return (-c * a[0] - s * a[1], s * a[0] - c * a[1], float(wrap_angle(-a[2])))
+
+
 def point_to_polyline_distance(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
     """Distance [m] from each of (N, 2) points to the polyline (M, 2); M == 1 is a point."""
     pts = np.atleast_2d(pts)

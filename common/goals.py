@@ -8,6 +8,9 @@ goal i+1 at the first tick k where `plan` is due and the drive estimate stamped 
 tick, both with the same estimate of tick k, so both switch at the same k, in lockstep and on
 replay; nothing new travels on the bus. Intermediate goals are passed through (their yaw is not
 aligned to); the last one is arrived at as before (the controller's `arrived` event).
+The controller announces each move on with a `waypoint` event (index of the new goal); a restarted
+planner or controller gets the current goal on goal_pose from the supervisor and resumes there
+(`resume_at`), instead of starting over at goal 0.
 """
 
 from __future__ import annotations
@@ -33,6 +36,16 @@ class GoalSequence:
     @property
     def current(self) -> tuple[float, float, float]:
         return self.goals[self.index]
+
+    def resume_at(self, goal_xy) -> None:
+        """A process that joined mid-run (restarted) resumes at the goal the supervisor re-sent on
+        goal_pose (the current one, from the `waypoint` events): the sequence only moves forward, to
+        the first later goal at that position (a route that comes back to a goal resumes at the
+        next visit of it)."""
+        for i in range(self.index + 1, len(self.goals)):
+            if math.hypot(goal_xy[0] - self.goals[i][0], goal_xy[1] - self.goals[i][1]) < 1e-6:
+                self.index = i
+                return
 
     def update(self, tick: int, pose) -> tuple[float, float, float]:
         """The goal to drive to at `tick`, given the drive estimate's pose (x, y, ...) of that tick."""

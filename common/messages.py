@@ -23,6 +23,7 @@ Vector3 = TYPES["geometry_msgs/msg/Vector3"]
 Twist = TYPES["geometry_msgs/msg/Twist"]
 
 WORLD_FRAME = "map"
+ODOM_FRAME = "odom"
 BASE_FRAME = "base_link"
 
 
@@ -150,6 +151,22 @@ def pose_xyyaw(p) -> np.ndarray:
     q = p.orientation
     return require_finite(np.array([p.position.x, p.position.y, yaw_from_quat(q.x, q.y, q.z, q.w)]),
                           "pose")
+
+
+def transform_stamped(ns: int, x: float, y: float, yaw: float, frame_id: str = WORLD_FRAME,
+                      child_frame_id: str = ODOM_FRAME):
+    """geometry_msgs/TransformStamped of the SE2 transform frame_id <- child_frame_id."""
+    qx, qy, qz, qw = quat_from_yaw(yaw)
+    return TYPES["geometry_msgs/msg/TransformStamped"](
+        header=header(ns, frame_id), child_frame_id=child_frame_id,
+        transform=TYPES["geometry_msgs/msg/Transform"](
+            translation=Vector3(x=float(x), y=float(y), z=0.0), rotation=Quaternion(x=qx, y=qy, z=qz, w=qw)))
+
+
+def transform_xyyaw(msg) -> tuple[float, float, float]:
+    t, q = msg.transform.translation, msg.transform.rotation
+    x, y, yaw = require_finite(np.array([t.x, t.y, yaw_from_quat(q.x, q.y, q.z, q.w)]), "transform")
+    return float(x), float(y), float(yaw)
 
 
 def path(ns: int, poses_xyyaw: np.ndarray):

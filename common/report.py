@@ -54,6 +54,36 @@ def read_events(out: Path, namespace: str) -> list[dict]:
     return sorted(events, key=lambda e: e["t_ns"])
 
 
+def read_corrections(mcap: Path, namespace: str) -> tuple[np.ndarray, np.ndarray]:
+    """(ticks, (N, 3) map <- odom transforms) of the mapper's map_odom."""
+    ticks, values = [], []
+    for path in instance_files(mcap):
+        for _, msgtype, log_ns, raw in read_mcap(path, [f"/{namespace}/map_odom"]):
+            ticks.append(ns_to_tick(log_ns))
+            values.append(messages.transform_xyyaw(decode(raw, msgtype)))
+    return np.array(ticks, dtype=np.int64), np.array(values, dtype=float).reshape(-1, 3)
+
+
+def drive_pose_errors(out: Path, namespace: str, drive_with: str, by_tick: dict, gt: np.ndarray) -> dict | None:
+    """Errors of the pose the planner and controller drove by: estimate/<drive_with> of each tick
+    moved by the newest map_odom stamped at least PIPELINE_LAG ticks before (what they held)."""
+    from common.geometry import wrap_angle
+    from common.topics import PIPELINE_LAG
+
+    ticks, est = read_states(out / "estimator.mcap", f"estimate/{drive_with}", namespace)
+    c_ticks, corr = read_corrections(out / "mapper.mcap", namespace)
+    keep = np.array([int(k) in by_tick for k in ticks], dtype=bool)
+    ticks, est = ticks[keep], est[keep]
+    if not len(ticks):
+        return None
+    i = np.searchsorted(c_ticks, ticks - PIPELINE_LAG, side="right") - 1
+    c = np.where((i >= 0)[:, None], corr[np.maximum(i, 0)] if len(corr) else 0.0, 0.0)
+    cos, sin = np.cos(c[:, 2]), np.sin(c[:, 2])
+    pose = np.column_stack((c[:, 0] + cos * est[:, 0] - sin * est[:, 1],
+                            c[:, 1] + sin * est[:, 0] + cos * est[:, 1], wrap_angle(c[:, 2] + est[:, 2])))
+    return {"drive_with": drive_with, **estimation_errors(gt[[by_tick[int(k)] for k in ticks], :3], pose)}
+
+
 def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: float, rerun,
               namespace: str = "carter") -> dict:
     gt_ticks, gt = read_states(out / "sim.mcap", "ground_truth/odom", namespace)
@@ -88,6 +118,7 @@ def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: f
             estimation[mode] = estimation_errors(ref[:, :3], est[:, :3])
             err = np.linalg.norm(est[:, :2] - ref[:, :2], axis=1)
             log_series(rerun, f"metrics/position_error/{mode}", ticks, err)
+    localization = drive_pose_errors(out, namespace, drive_with, by_tick, gt)
     from common.nees import add_to_summary  # heading errors, the EKF's NEES (issue 4)
     add_to_summary(out, namespace, gt_ticks, gt, estimation, rerun)
     plans = read_plans(out / "planner.mcap", namespace)
@@ -108,6 +139,7 @@ def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: f
         "realtime_factor": sim_time / wall_time_s if wall_time_s > 0 else 0.0,
         "replans": max(0, len(plans) - 1),
         "estimation": estimation,
+        "localization": localization,
         "path": path,
         "events": events,
     }

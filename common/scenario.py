@@ -242,6 +242,8 @@ class MapperParams:
     match_max_returns: int = 120  # returns scored, evenly picked
     match_min_returns: int = 30  # fewer returns than this: no matching
     match_min_support: float = 0.3  # share of returns that must land on known obstacles
+    # prior on the move: at a move of one window, this share of a full score per scored return
+    match_prior_weight: float = 0.1
     match_gain: float = 0.5  # share of each scan's best fit taken into the correction
 
 

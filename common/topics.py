@@ -58,6 +58,9 @@ _TOPICS = [
     *(Topic(f"estimate/{m}", "nav_msgs/msg/Odometry", "estimator", 1) for m in ESTIMATE_MODES),
     Topic("map", "nav_msgs/msg/OccupancyGrid", "mapper", SCAN_PERIOD),
     Topic("costmap", "nav_msgs/msg/OccupancyGrid", "mapper", SCAN_PERIOD),
+    # map <- odom (the scan-to-map correction of the estimates; Nav2's map -> odom transform): the
+    # planner and controller drive by this composed with estimate/<drive-with>
+    Topic("map_odom", "geometry_msgs/msg/TransformStamped", "mapper", SCAN_PERIOD),
     Topic("goal_pose", "geometry_msgs/msg/PoseStamped", SUPERVISOR, None),
     # DESIGN.md lists `plan` as on-change; lockstep needs to know when to wait for it, so the planner
     # publishes its current plan at the map rate (the same path until it replans), half a period
@@ -106,10 +109,10 @@ def inputs_of(process: str, drive_with: str = "ekf", points: bool = False) -> li
         # cmd_vel of tick k-1 is what the robot executed between k-1 and k (dead reckoning).
         "estimator": [Input("clock"), Input("odom"), Input("imu"), Input("cmd_vel", lag=1)],
         "mapper": [Input("clock"), Input("scan"), Input(estimate)] + ([Input("points")] if points else []),
-        "planner": [Input("clock"), Input("costmap", lag=lag), Input(estimate),
+        "planner": [Input("clock"), Input("costmap", lag=lag), Input("map_odom", lag=lag), Input(estimate),
                     Input("goal_pose", latched=True)],
         # scan (and points): the controller's collision guard
-        "controller": [Input("clock"), Input(estimate), Input("plan", lag=lag),
+        "controller": [Input("clock"), Input(estimate), Input("plan", lag=lag), Input("map_odom", lag=lag),
                        Input("goal_pose", latched=True), Input("scan")]
         + ([Input("points")] if points else []),
     }

@@ -1,7 +1,8 @@
 """controller: regulated pure pursuit along the plan (Nav2's RPP) with a collision guard.
 
 Subscribes: clock, estimate/<drive-with> (60 Hz), plan (10 Hz, 3 ticks old; pose z = clearance [m]),
-goal_pose (latched), scan (10 Hz) and, when a 3D LiDAR is fitted, points (10 Hz, base_link frame).
+goal_pose (latched), scan (10 Hz) and, when a 3D LiDAR is fitted, points (10 Hz, base_link frame),
+map_odom (10 Hz, 3 ticks old): the estimate is driven by in the map frame (common/localization.py).
 Goals: goal_pose only starts the run; the goal driven to is the scenario's goals in order,
 advanced on plan ticks from the drive estimate (common/goals.py GoalSequence), so planner and
 controller switch at the same tick.
@@ -30,6 +31,7 @@ from common.clock import DT_S
 from common.footprint import points_in_rectangle
 from common.geometry import wrap_angle
 from common.goals import GoalSequence
+from common.localization import MapFrame
 from common.scenario import ControllerParams, RobotParams
 from common.topics import LIVE_EVERY_TICKS
 
@@ -298,8 +300,11 @@ class Shell:
         self.goals = GoalSequence.of(sc)
         self.core = ControllerCore(sc.controller, sc.robot)
         self.estimate = f"estimate/{ctx.args.drive_with}"
+        self.frame = MapFrame()
+        self.goal_msg = None  # the goal_pose message last acted on
         self.plan: np.ndarray | None = None
         self.announced = False
+        self.announced_goal = 0  # the goal index last announced with a `waypoint` event
         self.mount = sc.sensors.lidar2d.mount_xyz_m[:2]
         self.z_band = (FLOOR_Z_M, sc.robot.height_m + 0.05)  # 3D returns the robot can hit
         self.scan_pts = np.zeros((0, 2))
@@ -312,7 +317,11 @@ class Shell:
 
         ns = tick_to_ns(tick)
         try:
-            pose = tuple(messages.odometry_state(inputs[self.estimate])[:3])
+            self.frame.update(inputs)
+            pose = self.frame.pose(messages.odometry_state(inputs[self.estimate]))
+            if inputs.get("goal_pose") is not None and inputs["goal_pose"] is not self.goal_msg:
+                self.goal_msg = inputs["goal_pose"]  # a new one: the supervisor re-sent the current goal
+                self.goals.resume_at(messages.pose_xyyaw(self.goal_msg.pose))
             goal = self.goals.update(tick, pose)
             if inputs.get("plan") is not None:
                 msg = inputs["plan"]
@@ -330,6 +339,12 @@ class Shell:
         if tick % LIVE_EVERY_TICKS == 0:
             self.ctx.rerun.scalars("metrics/cmd_vel", [cmd.v, cmd.w])
         out = [("cmd_vel", messages.twist_stamped(ns, cmd.v, cmd.w))]
+        if self.goals.index > self.announced_goal:
+            self.announced_goal = self.goals.index
+            self.ctx.log.info("on to goal %d of %d at t=%.2f s", self.goals.index + 1, len(self.goals.goals),
+                              tick * DT_S)
+            out.append(("events", messages.event("waypoint", ns, "controller", index=self.goals.index,
+                                                 x=goal[0], y=goal[1])))
         if cmd.mode == "arrived" and not self.announced:
             self.announced = True
             self.ctx.log.info("arrived at the goal (estimate) at t=%.2f s", tick * DT_S)

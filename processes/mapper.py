@@ -7,6 +7,9 @@ is occupied when the 2D layer or the 3D voxel layer says so) and costmap (same g
 inscribed, decaying to 0 at the inflation radius). The costmap is computed from the current map,
 never from the previous costmap, so it cannot grow on its own (the study's failure); it is updated
 in the tiles around cells that changed, so a scan costs what its beams cost, not the map's area.
+Each scan is fitted to the map before it is inserted; map_odom (TransformStamped map <- odom) is
+the correction that takes the estimate to the fitted pose, which the planner and controller drive
+by (common/localization.py), so the estimate's drift over a long route does not steer the robot.
 Rerun: map/occupancy and map/costmap images with the scan's hits over them.
 """
 
@@ -17,7 +20,7 @@ import math
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
-from common.geometry import transform_points
+from common.geometry import compose, invert, transform_points
 from common.grid import FREE, INSCRIBED, LETHAL, MAX_DECAY, OCCUPIED, UNKNOWN, GridSpec
 from common.scenario import MapperParams
 
@@ -146,13 +149,17 @@ class MapperCore:
         self._reach = int(math.ceil(r)) + 1  # [cells] a lethal cell's cost reaches this far
         self._tile = max(self.TILE, self._reach)
         self.updates = 0
-        self.pose_offset = (0.0, 0.0, 0.0)  # [m, m, rad] scan-to-map correction of the estimate
+        # [m, m, rad] SE2 map <- odom: the scan-to-map correction of the estimate (the estimator's
+        # frame drifts; the map's does not), what Nav2 calls the map -> odom transform
+        self.map_from_odom = (0.0, 0.0, 0.0)
         self.cost_tiles = 0  # tiles recomputed by the last update
 
     # -- 2D --
     def update(self, world_from_lidar: tuple[float, float, float], angles: np.ndarray,
-               ranges: np.ndarray, range_max_m: float) -> None:
+               ranges: np.ndarray, range_max_m: float) -> tuple[float, float, float]:
         """Free space along each beam, occupied at each hit; no-return beams clear to range_max.
+        world_from_lidar is the LiDAR's pose by the estimate; returns its pose in the map, the one
+        the scan was inserted from (scan-to-map matched, see _matched).
 
         A hit's end point is pushed hit_offset_m further along its beam, so a return from a face
         marks the cell behind the face (the obstacle's), not the free cell in front of it; the
@@ -201,6 +208,7 @@ class MapperCore:
         obs[hits] = True
         self.updates += 1
         self._refresh(np.concatenate((free, hits)))
+        return world_from_lidar
 
     @staticmethod
     def _split(hits: np.ndarray, passed: np.ndarray, scratch: np.ndarray):
@@ -212,48 +220,71 @@ class MapperCore:
         scratch[hits] = False
         return hits, free
 
-    def _matched(self, world_from_lidar, angles: np.ndarray, ranges: np.ndarray):
-        """The pose the scan best fits the map from: the estimate plus the running correction,
-        refined by a search over +-match_window_m in x and y and +-match_window_rad in yaw.
+    def _matched(self, odom_from_lidar, angles: np.ndarray, ranges: np.ndarray):
+        """The pose in the map the scan best fits from: the estimate moved by map_from_odom, refined by
+        a search over +-match_window_m in x and y and +-match_window_rad in yaw; map_from_odom is
+        updated so that it takes the estimate to the refined pose.
 
-        The estimate drifts a few cm (odometry and IMU only); inserted as is, each scan would smear
-        the walls by that much. The score of a candidate is the map's occupied evidence (log-odds
-        above 0) at the returns' end points, bilinear over cell centres, with at most
-        match_max_returns returns, so the search costs candidates x returns, never the map's area.
-        The correction moves match_gain of the way to the best candidate (the drift is slow, one
-        scan's fit is noisy by a fraction of a cell), and only when enough returns land on known
-        obstacles.
+        The estimate drifts (odometry and IMU only: a few cm on a short route, a metre over 100 m);
+        inserted as is, each scan would smear the walls by that much, and the robot would drive by
+        a pose the map does not agree with. A candidate's score is the number of returns that land
+        on occupied cells (log-odds saturated at the occupied threshold, so the newest cells,
+        ahead, count as much as old ones and do not pull the fit back towards where the robot came
+        from; bilinear over cell centres), less a Gaussian prior on the move (match_prior_weight
+        of a full score per return at a move of one window): along a uniform aisle, where the scan
+        says nothing about the position along it, the prior holds the pose. Only returns that
+        land on the map from some candidate of the window are scored. At most match_max_returns returns are used, so the search costs candidates x
+        returns, never the map's area. The correction moves match_gain of the way to the best
+        candidate, and only when enough returns land on known obstacles.
         """
-        p, g = self.params, self.grid
-        x, y, yaw = world_from_lidar
-        dx, dy, dyaw = self.pose_offset
-        base = (x + dx, y + dy, yaw + dyaw)
+        p = self.params
+        base = compose(self.map_from_odom, odom_from_lidar)
         if p.match_window_m <= 0 or len(ranges) < p.match_min_returns:
             return base
         pick = np.linspace(0, len(ranges) - 1, min(len(ranges), p.match_max_returns)).astype(np.int64)
         angles, ranges = angles[pick], ranges[pick]
-        best, best_score = (0.0, 0.0, 0.0), -np.inf
         # coarse to fine: the windows in 3 steps each way, then a third of a step around the best
         stages = [(p.match_window_m / 3, p.match_window_rad / 2, 3, 2),
                   (p.match_window_m / 9, p.match_window_rad / 6, 2, 1)]
-        for step_xy, step_th, n_xy, n_th in stages:
-            centre = best
-            offs_x = centre[0] + np.arange(-n_xy, n_xy + 1) * step_xy
-            offs_y = centre[1] + np.arange(-n_xy, n_xy + 1) * step_xy
-            for th in centre[2] + np.arange(-n_th, n_th + 1) * step_th:
-                score = self._match_score(base, th, offs_x, offs_y, angles, ranges)
-                i, j = np.unravel_index(int(np.argmax(score)), score.shape)
-                if score[i, j] > best_score:
-                    best, best_score = (float(offs_x[i]), float(offs_y[j]), float(th)), float(score[i, j])
-        if best_score < p.match_min_support * p.l_max * len(ranges):
+        step_xy, step_th, n_xy, n_th = stages[0]
+        offs = np.arange(-n_xy, n_xy + 1) * step_xy
+        coarse = [(th, self._match_values(base, th, offs, offs, angles, ranges))
+                  for th in np.arange(-n_th, n_th + 1) * step_th]
+        # the returns that land on the map from somewhere in the window: only these are scored
+        on_map = np.any([(v > 0).any(axis=(0, 1)) for _, v in coarse], axis=0)
+        n = int(on_map.sum())
+        if n < max(p.match_min_returns, p.match_min_support * len(ranges)):
             return base
-        k = p.match_gain
-        self.pose_offset = (dx + k * best[0], dy + k * best[1], dyaw + k * best[2])
-        return (base[0] + k * best[0], base[1] + k * best[1], base[2] + k * best[2])
+        w = p.match_prior_weight * n
 
-    def _match_score(self, base, th, offs_x, offs_y, angles, ranges) -> np.ndarray:
-        """(len(offs_x), len(offs_y)) scores of the returns seen from base moved by (ox, oy, th)."""
-        g, L = self.grid, self.log_odds
+        def prior(ox, oy, th):
+            return w * ((ox[:, None] ** 2 + oy[None, :] ** 2) / p.match_window_m ** 2 + (th / p.match_window_rad) ** 2)
+
+        best, best_score = (0.0, 0.0, 0.0), -np.inf
+        for th, v in coarse:
+            score = v[:, :, on_map].sum(axis=2) - prior(offs, offs, th)
+            i, j = np.unravel_index(int(np.argmax(score)), score.shape)
+            if score[i, j] > best_score:
+                best, best_score = (float(offs[i]), float(offs[j]), float(th)), float(score[i, j])
+        angles, ranges = angles[on_map], ranges[on_map]
+        step_xy, step_th, n_xy, n_th = stages[1]
+        centre = best
+        offs_x = centre[0] + np.arange(-n_xy, n_xy + 1) * step_xy
+        offs_y = centre[1] + np.arange(-n_xy, n_xy + 1) * step_xy
+        for th in centre[2] + np.arange(-n_th, n_th + 1) * step_th:
+            score = self._match_values(base, th, offs_x, offs_y, angles, ranges).sum(axis=2) - prior(offs_x, offs_y, th)
+            i, j = np.unravel_index(int(np.argmax(score)), score.shape)
+            if score[i, j] > best_score:
+                best, best_score = (float(offs_x[i]), float(offs_y[j]), float(th)), float(score[i, j])
+        k = p.match_gain
+        fitted = (base[0] + k * best[0], base[1] + k * best[1], base[2] + k * best[2])
+        self.map_from_odom = compose(fitted, invert(odom_from_lidar))
+        return fitted
+
+    def _match_values(self, base, th, offs_x, offs_y, angles, ranges) -> np.ndarray:
+        """(len(offs_x), len(offs_y), returns) occupied evidence in [0, 1] at each return's end seen
+        from base moved by (ox, oy, th): log-odds saturated at the occupied threshold, bilinear."""
+        g = self.grid
         a = base[2] + th + angles
         px = (base[0] + ranges * np.cos(a) - g.origin_xy[0]) / g.resolution_m - 0.5
         py = (base[1] + ranges * np.sin(a) - g.origin_xy[1]) / g.resolution_m - 0.5
@@ -262,10 +293,14 @@ class MapperCore:
         c0, r0 = np.floor(cx).astype(np.int64), np.floor(cy).astype(np.int64)
         fx, fy = cx - c0, cy - r0
         c0, r0 = np.clip(c0, 0, g.width - 2), np.clip(r0, 0, g.height - 2)
-        v = (np.maximum(L[r0, c0], 0) * (1 - fx) * (1 - fy) + np.maximum(L[r0, c0 + 1], 0) * fx * (1 - fy)
-             + np.maximum(L[r0 + 1, c0], 0) * (1 - fx) * fy + np.maximum(L[r0 + 1, c0 + 1], 0) * fx * fy)
-        # a slight preference for the smallest move, so ties keep the pose
-        return v.sum(axis=2) - 1e-3 * (np.abs(offs_x)[:, None] + np.abs(offs_y)[None, :] + abs(th))
+        L = self.log_odds
+        inv = 1.0 / self.threshold
+
+        def ev(r, c):
+            return np.clip(L[r, c] * inv, 0.0, 1.0)
+
+        return (ev(r0, c0) * (1 - fx) * (1 - fy) + ev(r0, c0 + 1) * fx * (1 - fy)
+                + ev(r0 + 1, c0) * (1 - fx) * fy + ev(r0 + 1, c0 + 1) * fx * fy)
 
     # -- 3D --
     def update_points(self, world_from_base: tuple[float, float, float], points_base: np.ndarray,
@@ -287,10 +322,8 @@ class MapperCore:
         pts = pts[keep] + ray[keep] * (p.hit_offset_m / length[keep])[:, None]
         z0, z_lo, z_hi = o[2], self.band_m[0], self.band_m[1]
         levels = self.voxels.shape[0]
-        # the scan-to-map correction found by the 2D scan of the same tick (a yaw correction of a
-        # few mrad turned about the 2D LiDAR rather than base_link: under a mm at 0.3 m)
-        dx, dy, dyaw = self.pose_offset
-        world_from_base = (world_from_base[0] + dx, world_from_base[1] + dy, world_from_base[2] + dyaw)
+        # the scan-to-map correction found by the 2D scan of the same tick
+        world_from_base = compose(self.map_from_odom, world_from_base)
         # Only the stretch of each ray inside the band matters: trace from where it enters the band
         # to where it leaves it (or ends), so a ray from a mast-mounted sensor costs the few cells
         # near its end, not its whole length. Rays that stay above the band are dropped.
@@ -492,8 +525,8 @@ class Shell:
             return []
         ranges = np.asarray(scan.ranges, dtype=float)
         angles = scan.angle_min + scan.angle_increment * np.arange(len(ranges))
-        world_from_lidar = lidar_pose((x, y, yaw), sc.sensors.lidar2d.mount_xyz_m)
-        self.core.update(world_from_lidar, angles, ranges, float(scan.range_max))
+        world_from_lidar = self.core.update(lidar_pose((x, y, yaw), sc.sensors.lidar2d.mount_xyz_m),
+                                            angles, ranges, float(scan.range_max))
         if inputs.get("points") is not None:
             try:
                 self.core.update_points((x, y, yaw), messages.point_cloud_xyz(inputs["points"]),
@@ -512,7 +545,8 @@ class Shell:
         self.ctx.rerun.points2d("map/costmap/scan", px, radii=1.0, colors=(255, 40, 40))
         origin = self.grid.origin_xy
         return [("map", messages.occupancy_grid(ns, self.grid.resolution_m, origin, occ)),
-                ("costmap", messages.occupancy_grid(ns, self.grid.resolution_m, origin, cost))]
+                ("costmap", messages.occupancy_grid(ns, self.grid.resolution_m, origin, cost)),
+                ("map_odom", messages.transform_stamped(ns, *self.core.map_from_odom))]
 
 
 def main(argv=None) -> int:

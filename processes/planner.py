@@ -1,6 +1,7 @@
 """planner: paths the robot can drive, from the current estimate to the goal, over the costmap.
 
-Subscribes: clock, costmap (10 Hz, 3 ticks old), estimate/<drive-with>, goal_pose (latched).
+Subscribes: clock, costmap and map_odom (10 Hz, 3 ticks old), estimate/<drive-with>, goal_pose
+(latched); it plans from the estimate moved into the map frame (common/localization.py).
 Goals: goal_pose only starts the run; the goal driven to is the scenario's goals in order,
 advanced on plan ticks from the drive estimate (common/goals.py GoalSequence), so planner and
 controller switch at the same tick.
@@ -47,6 +48,7 @@ import numpy as np
 from common.footprint import GridFootprint, distance_field
 from common.geometry import point_to_polyline_distance, wrap_angle
 from common.goals import GoalSequence
+from common.localization import MapFrame
 from common.grid import GridSpec
 from common.scenario import PlannerParams, RobotParams
 
@@ -400,6 +402,8 @@ class Shell:
         self.goals = GoalSequence.of(ctx.scenario)
         self.core = PlannerCore(sc.planner, sc.robot, sc.seed)
         self.estimate = f"estimate/{ctx.args.drive_with}"
+        self.frame = MapFrame()
+        self.goal_msg = None  # the goal_pose message last acted on
         ctx.stats.update(planning_time_s=[], plan_checks=[], replan_reasons={}, failures=0,
                          planner=sc.planner.planner, motion_model=sc.planner.motion_model)
 
@@ -419,7 +423,11 @@ class Shell:
         if "costmap" not in inputs:
             return current_plan()
         try:
-            pose = tuple(messages.odometry_state(inputs[self.estimate])[:3])
+            self.frame.update(inputs)
+            pose = self.frame.pose(messages.odometry_state(inputs[self.estimate]))
+            if inputs.get("goal_pose") is not None and inputs["goal_pose"] is not self.goal_msg:
+                self.goal_msg = inputs["goal_pose"]  # a new one: the supervisor re-sent the current goal
+                self.goals.resume_at(messages.pose_xyyaw(self.goal_msg.pose))
             goal = self.goals.update(tick, pose)
             cost = messages.grid_array(inputs["costmap"])
         except MessageRejected as exc:

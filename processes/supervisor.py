@@ -8,7 +8,9 @@ was reached (ground truth within goal_reached_m) without collision.
 
 Subscribes: events, ground_truth/odom (progress). Publishes: goal_pose.
 Goals: goal_pose carries goals[0] and starts the run; the planner and controller then follow the
-scenario's goals in order by themselves (common/goals.py), and `arrived` means the last one.
+scenario's goals in order by themselves (common/goals.py), and `arrived` means the last one. The
+controller's `waypoint` events say which goal is current; a restarted planner or controller is sent
+that one on goal_pose and resumes there.
 """
 
 from __future__ import annotations
@@ -77,6 +79,7 @@ class Monitor:
         self.lock = threading.Lock()
         self.ended = threading.Event()
         self.events: list[dict] = []
+        self.goal_index = 0  # the goal the robot is driving to, from the controller's waypoint events
         self.gt: tuple[int, np.ndarray] | None = None
         self.drops = RateLimitedLog(log)
         self.alive: set[str] = set()
@@ -91,6 +94,8 @@ class Monitor:
             return
         with self.lock:
             self.events.append(body)
+            if body["kind"] == "waypoint" and isinstance(body.get("index"), int):
+                self.goal_index = max(self.goal_index, body["index"])
         if body["kind"] in ("arrived", "collision", "timeout"):
             self.ended.set()
 
@@ -171,9 +176,18 @@ def run(argv=None) -> int:
                 not _wait_ready(bus, stop, procs, log):
             outcome = "interrupted" if interrupted.is_set() else "start failed"
             return 1
-        goal = scenario.goal_poses[0]
-        raw = messages.pose_stamped(0, *goal)
-        payload = encode(raw, TOPICS["goal_pose"].msgtype)
+        def goal_payload(index: int) -> bytes:
+            return encode(messages.pose_stamped(0, *scenario.goal_poses[index]), TOPICS["goal_pose"].msgtype)
+
+        def resend_goal() -> None:
+            # a restarted planner or controller resumes at the current goal, not at the first
+            with monitor.lock:
+                index = monitor.goal_index
+            goal_pub.put(goal_payload(index))
+            if index:
+                log.info("goal_pose re-sent: goal %d of %d", index + 1, len(scenario.goal_poses))
+
+        payload = goal_payload(0)
         goal_pub.put(payload)
         mcap.write(f"/{bus.key('goal_pose')}", TOPICS["goal_pose"].msgtype, payload, tick_to_ns(0))
         rerun.set_tick(0)
@@ -181,7 +195,7 @@ def run(argv=None) -> int:
         bus.watch_alive(monitor.on_ready, READY_PREFIX)
         outcome = _watch(args, scenario, monitor, procs, stop, wall0, log,
                          lambda name, n: _spawn(name, args, scenario.source, connect, out, rid, n),
-                         lambda: goal_pub.put(payload))
+                         resend_goal)
         if interrupted.is_set():
             outcome = "interrupted"
     finally:
@@ -393,6 +407,10 @@ def _print_summary(summary: dict, out: Path) -> None:
     for mode, e in est.items():
         lines.append(f"{mode:>16} {e['mean_pos_err_m']:9.4f} {e['rms_pos_err_m']:9.4f} {e['max_pos_err_m']:9.4f} "
                      f"{e['mean_heading_err_rad']:9.4f} {e['rms_heading_err_rad']:9.4f}")
+    loc = summary.get("localization")
+    if loc:  # what the planner and controller drove by: the estimate moved by the map correction
+        lines.append(f"{'in map (drive)':>16} {loc['mean_pos_err_m']:9.4f} {loc['rms_pos_err_m']:9.4f} "
+                     f"{loc['max_pos_err_m']:9.4f} {loc['mean_heading_err_rad']:9.4f} {loc['rms_heading_err_rad']:9.4f}")
 
     def f(v, fmt=".3f"):
         return "n/a" if v is None else format(v, fmt)

@@ -58,6 +58,8 @@ def sample(topic_name: str, ns: int):
         return messages.path(ns, np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]))
     if t == "geometry_msgs/msg/TwistStamped":
         return messages.twist_stamped(ns, 0.1, 0.0)
+    if t == "geometry_msgs/msg/TransformStamped":
+        return messages.transform_stamped(ns, 0.1, -0.1, 0.01)
     raise AssertionError(f"no sample for {t}")
 
 

@@ -64,6 +64,53 @@ def test_a_killed_estimator_is_restarted_and_the_run_reaches_the_goal(tmp_path):
     assert np.all(np.isfinite(est))
 
 
+TWO_GOALS = """
+name = "two_goals"
+description = "a corridor with a pallet in it, two goals in a row"
+seed = 4
+time_limit_s = 90.0
+start = [1.2, 2.0, 0.0]
+
+[[goals]]
+pose = [5.0, 2.0, 0.0]
+
+[[goals]]
+pose = [9.5, 2.0, 0.0]
+
+[world]
+size_m = [11.0, 4.0]
+
+[[world.pallets]]
+center = [7.2, 3.4]
+size = [1.2, 1.0]
+height_m = 1.0
+"""
+
+
+def test_a_controller_killed_after_the_first_goal_resumes_at_the_second(tmp_path):
+    scenario = tmp_path / "two_goals.toml"
+    scenario.write_text(TWO_GOALS)
+    out = tmp_path / "kill_controller"
+    proc = start_run(out, "--scenario", str(scenario))
+    assert wait_for_line(out / "controller.log", "on to goal 2 of 2", 180), "the first goal was not passed"
+    time.sleep(1.0)  # on past the first goal's waypoint radius: a restart at goal 1 would turn back
+    victims = pids_of(f"processes.controller .*{out}")
+    assert len(victims) == 1
+    os.kill(victims[0], signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=400)
+    assert "restart 1/3" in stderr and "goal_pose re-sent: goal 2 of 2" in stderr, stderr
+    assert proc.returncode == 0, stdout + stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["reached_goal"] and summary["collisions"] == 0 and summary["goals_visited"] == 2
+    # the restarted controller drove on to the second goal, not back to the first
+    gt = np.loadtxt(out / "trajectories" / "ground_truth.tum", ndmin=2)
+    after = gt[gt[:, 1] > 5.5]
+    assert len(after) and np.all(np.diff(gt[np.argmax(gt[:, 1] > 5.5):, 1]) > -0.02)
+    waypoints = [e for e in summary["events"] if e["kind"] == "waypoint"]
+    # the first instance announced goal 2, and the restarted one resumed there (and says so)
+    assert waypoints and all(e["index"] == 1 for e in waypoints)
+
+
 def test_a_killed_supervisor_leaves_nothing_running_and_says_interrupted(tmp_path):
     out = tmp_path / "kill_supervisor"
     proc = start_run(out)

@@ -82,10 +82,11 @@ def test_inputs_of_each_process():
                                             ("estimate/odom_only", 0, False)]
     assert names("mapper", points=True)[-1] == ("points", 0, False)
     assert names("planner", "dead_reckoning") == [
-        ("clock", 0, False), ("costmap", PIPELINE_LAG, False), ("estimate/dead_reckoning", 0, False),
-        ("goal_pose", 0, True)]
+        ("clock", 0, False), ("costmap", PIPELINE_LAG, False), ("map_odom", PIPELINE_LAG, False),
+        ("estimate/dead_reckoning", 0, False), ("goal_pose", 0, True)]
     assert names("controller") == [("clock", 0, False), ("estimate/ekf", 0, False),
-                                   ("plan", PIPELINE_LAG, False), ("goal_pose", 0, True),
+                                   ("plan", PIPELINE_LAG, False), ("map_odom", PIPELINE_LAG, False),
+                                   ("goal_pose", 0, True),
                                    ("scan", 0, False)]  # scan: the collision guard
     assert names("controller", points=True)[-1] == ("points", 0, False)
 
@@ -118,7 +119,7 @@ def test_due_inputs_applies_the_lag_to_the_topic_schedule():
 
 def test_planner_waits_for_the_costmap_of_pipeline_lag_ticks_before():
     inputs = inputs_of("planner")
-    assert due_inputs(inputs, PLAN_PHASE) == ["clock", "costmap", "estimate/ekf"]
+    assert due_inputs(inputs, PLAN_PHASE) == ["clock", "costmap", "map_odom", "estimate/ekf"]
     assert due_inputs(inputs, SCAN_PERIOD) == ["clock", "estimate/ekf"]
 
 
@@ -129,6 +130,8 @@ def test_controller_waits_for_the_plan_only_pipeline_lag_ticks_after_each_plan()
                           if topic("plan").due(k) and k + PIPELINE_LAG <= TICKS[-1]]
     assert due_inputs(inputs, 1) == ["clock", "estimate/ekf"]
     assert due_inputs(inputs, SCAN_PERIOD) == ["clock", "estimate/ekf", "plan", "scan"]
+    # the map correction of the same costmap tick the planner used, on the planner's ticks
+    assert due_inputs(inputs, PLAN_PHASE) == ["clock", "estimate/ekf", "map_odom"]
 
 
 def test_mapper_waits_for_the_scan_only_on_scan_ticks():

@@ -157,3 +157,16 @@ def test_goals_advance_in_order_on_plan_ticks_alike_in_planner_and_controller():
     assert controller.index == 2  # the last goal is kept, never passed
     assert goals_visited(goals, path, 0.05) == 3
     assert goals_visited(goals, path[::-1], 0.05) == 1  # out of order: only the first counts
+
+
+def test_a_restarted_sequence_resumes_at_the_re_sent_goal_and_never_goes_back():
+    goals = [(2.0, 0.0, 0.0), (2.0, 2.0, 0.0), (0.0, 2.0, 0.0), (2.0, 2.0, 1.0)]
+    seq = GoalSequence(goals, 0.3)
+    seq.resume_at((0.0, 2.0))
+    assert seq.index == 2 and seq.current == goals[2]
+    seq.resume_at((2.0, 0.0))  # an earlier goal: ignored
+    assert seq.index == 2
+    seq.resume_at((2.0, 2.0))  # a goal the route comes back to: its next visit
+    assert seq.index == 3
+    seq.resume_at((5.0, 5.0))  # not a goal at all
+    assert seq.index == 3

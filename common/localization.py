@@ -1,0 +1,29 @@
+"""The pose the planner and controller drive by: the drive estimate moved into the map frame.
+
+The estimator's frame (odom) drifts with the wheels and the gyro; the mapper fits each scan to its
+map and publishes `map_odom`, the SE2 transform map <- odom that takes the estimate to where the
+scan says the robot is (Nav2: the map -> odom transform of AMCL or SLAM). It changes slowly, so the
+one of PIPELINE_LAG ticks ago, composed with this tick's estimate, is the drive pose. Both processes
+hold the same transform on the same ticks, so they agree on the pose when the goal sequence moves.
+"""
+
+from __future__ import annotations
+
+from common.geometry import compose
+
+
+class MapFrame:
+    def __init__(self):
+        self.map_from_odom = (0.0, 0.0, 0.0)  # identity until the mapper has matched a scan
+
+    def update(self, inputs: dict) -> None:
+        """Take the tick's map_odom when it holds one (raises MessageRejected for a bad one)."""
+        from common import messages
+
+        msg = inputs.get("map_odom")
+        if msg is not None:
+            self.map_from_odom = messages.transform_xyyaw(msg)
+
+    def pose(self, odom_pose) -> tuple[float, float, float]:
+        """(x, y, yaw) in the map of the estimate's (x, y, yaw, ...)."""
+        return compose(self.map_from_odom, tuple(float(v) for v in odom_pose[:3]))
