@@ -9,7 +9,8 @@ tables, the figures embedded) and the figures as PNG:
 - Table 1, per estimator in the run it drove: mean and RMS position and heading error against ground
   truth, max position error, ATE, RPE over 1 m, NEES (EKF);
 - Table 2, per mode driving: mean and max deviation of ground truth from the plan, path length,
-  smoothness, share of samples within 0.1/0.2/0.5 m, completion time, collisions;
+  smoothness, share of samples within 0.1/0.2/0.5 m, completion time, collisions, and the RMS error
+  of the pose driven by (the estimate moved into the map frame by the mapper's map_odom);
 - figures: trajectories (plan, ground truth, estimate) per mode; histograms of position and heading
   error per mode; bars of mean/max deviation, path length and completion time. With several seeds,
   every figure shows the mean and the spread (one standard deviation) over seeds.
@@ -51,7 +52,8 @@ TABLE1 = [("mean_pos_err_m", "mean pos err [m]"), ("rms_pos_err_m", "RMS pos err
 TABLE2 = [("mean_dev_m", "mean dev [m]"), ("max_dev_m", "max dev [m]"), ("length_m", "path length [m]"),
           ("smoothness_rad", "smoothness [rad]"), ("within_0_1_pct", "within 0.1 m [%]"),
           ("within_0_2_pct", "within 0.2 m [%]"), ("within_0_5_pct", "within 0.5 m [%]"),
-          ("completion_time_s", "completion [s]"), ("collisions", "collisions")]
+          ("completion_time_s", "completion [s]"), ("collisions", "collisions"),
+          ("drive_pose_rms_m", "drive pose RMS err [m]")]
 
 
 # ---- the figures of one run, from its folder --------------------------------------------------
@@ -137,8 +139,10 @@ def run_figures(run: dict) -> tuple[dict, dict]:
         est.update(ate_m=m["ate_m"], rpe_1m_m=m["rpe_1m_m"])
     if mode != "ekf":
         est["nees_mean"] = None
-    drive = {k: s["path"].get(k) for k, _ in TABLE2 if k != "collisions"}
-    drive.update(collisions=s["collisions"], reached_goal=s["reached_goal"])
+    drive = {k: s["path"].get(k) for k, _ in TABLE2 if k not in ("collisions", "drive_pose_rms_m")}
+    # the pose the planner and controller drove by: the estimate moved by the mapper's map_odom
+    drive.update(collisions=s["collisions"], reached_goal=s["reached_goal"],
+                 drive_pose_rms_m=(s.get("localization") or {}).get("rms_pos_err_m"))
     return {k: est.get(k) for k, _ in TABLE1} | {"nees_inside": est.get("nees_inside") if mode == "ekf" else None,
                                                   "nees_band": est.get("nees_band") if mode == "ekf" else None}, drive
 
