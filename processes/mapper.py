@@ -233,7 +233,7 @@ class MapperCore:
         from; bilinear over cell centres), less a Gaussian prior on the move (match_prior_weight
         of a full score per return at a move of one window): along a uniform aisle, where the scan
         says nothing about the position along it, the prior holds the pose. Only returns that
-        land on the map from some candidate of the window are scored. At most match_max_returns returns are used, so the search costs candidates x
+        land on an occupied cell from the current position are scored. At most match_max_returns returns are used, so the search costs candidates x
         returns, never the map's area. The correction moves match_gain of the way to the best
         candidate, and only when enough returns land on known obstacles.
         """
@@ -250,8 +250,12 @@ class MapperCore:
         offs = np.arange(-n_xy, n_xy + 1) * step_xy
         coarse = [(th, self._match_values(base, th, offs, offs, angles, ranges))
                   for th in np.arange(-n_th, n_th + 1) * step_th]
-        # the returns that land on the map from somewhere in the window: only these are scored
-        on_map = np.any([(v > 0).any(axis=(0, 1)) for _, v in coarse], axis=0)
+        # Only returns that land at least half on an occupied cell from the current position (at any
+        # of the coarse headings) are scored. Those that reach past the end of what is mapped so
+        # far would score more the further back the pose is moved: scored, they pulled the fit back
+        # along uniform aisles (offline on `long`: 5 cm behind all the way; selected, 0.3 cm).
+        c = n_xy
+        on_map = np.any([v[c, c] >= 0.5 for _, v in coarse], axis=0)
         n = int(on_map.sum())
         if n < max(p.match_min_returns, p.match_min_support * len(ranges)):
             return base
