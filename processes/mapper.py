@@ -233,9 +233,10 @@ class MapperCore:
         from; bilinear over cell centres), less a Gaussian prior on the move (match_prior_weight
         of a full score per return at a move of one window): along a uniform aisle, where the scan
         says nothing about the position along it, the prior holds the pose. Only returns that
-        land on an occupied cell from the current position are scored. At most match_max_returns returns are used, so the search costs candidates x
-        returns, never the map's area. The correction moves match_gain of the way to the best
-        candidate, and only when enough returns land on known obstacles.
+        land on an occupied cell from the current position are scored. At most match_max_returns
+        returns are used, so the search costs candidates x returns, never the map's area. The
+        correction moves match_gain of the way to the best candidate, and only when enough returns
+        land on known obstacles.
         """
         p = self.params
         base = compose(self.map_from_odom, odom_from_lidar)
