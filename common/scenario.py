@@ -254,12 +254,17 @@ class PlannerParams:
     PLANNERS = ("rrtconnect", "rrtstar", "informedrrtstar", "bitstar", "astar")
     MOTION_MODELS = ("se2", "reeds_shepp", "dubins")
 
-    planner: str = "rrtconnect"  # one of PLANNERS; astar is the study's grid baseline
+    planner: str = "rrtstar"  # one of PLANNERS (rrtstar: optimises ClearanceObjective); astar: the study's grid baseline
     motion_model: str = "se2"  # se2: turns on the spot (Nova Carter); reeds_shepp, dubins: turning radius
     turning_radius_m: float = 0.8  # [m] reeds_shepp and dubins only
     clearance_m: float = 0.15  # [m] the footprint never plans closer than this to a lethal cell
     preferred_clearance_m: float = 0.35  # [m] tried first; clearance_m only where no such path exists
     blocked_clearance_m: float = 0.05  # [m] the rest of the plan closer than this on a new costmap: replan
+    # the optimising planners' objective: each motion costs its length times
+    # 1 + clearance_cost_weight * exp(-(clearance - clearance_m) / clearance_cost_scale_m) at its
+    # midpoint, so a path pays for running close to obstacles; 0: path length alone
+    clearance_cost_weight: float = 2.0
+    clearance_cost_scale_m: float = 0.2
     replan_off_plan_m: float = 0.3  # [m] the estimate this far from the plan: replan
     check_budget: int = 20000  # validity checks one query may spend (deterministic stop; optimising planners use all)
     solve_time_s: float = 3.0  # [s] wall-clock cap on one query (a safety net; check_budget normally ends it)

@@ -13,16 +13,19 @@ Validity: the robot's rectangle (0.730 x 0.499 m), rotated with the state's yaw,
 discs looked up in the distance field of the costmap's lethal cells, keeps `clearance_m`. Unknown
 cells count as free (the map fills in as the robot drives; a plan that turns out blocked is
 replaced). Clearance is preferred, not only required: each query first asks for
-`preferred_clearance_m` and only falls back to `clearance_m` when no such path is found. (The OMPL
-2.0.1 nanobind bindings do not dispatch a Python override of StateCostIntegralObjective.stateCost,
-checked: the override is never called, so a costmap cost objective cannot be written in Python.)
+`preferred_clearance_m` and only falls back to `clearance_m` when no such path is found; and the
+optimising planners minimise a cost that grows near obstacles (ClearanceObjective: length times
+1 + clearance_cost_weight exp(-(clearance - clearance_m) / clearance_cost_scale_m), not length alone).
+The OMPL 2.0.1 bindings dispatch a Python motionCost of a plain OptimizationObjective subclass,
+though not StateCostIntegralObjective's stateCost.
 
 Motion models (`planner.motion_model`): se2 (the Nova Carter turns on the spot: the plan is a
 polyline driven with the heading along each segment and turns on the spot at its corners, start
 and end; that drive is checked again, pose by pose and turn by turn, before it is accepted),
 reeds_shepp and dubins (OMPL's curves with `turning_radius_m`; reeds_shepp reverses at cusps).
-Planners: rrtconnect (first solution), rrtstar, informedrrtstar, bitstar (optimising, path length),
-astar (the study's grid A*, a baseline). Both shortcut their se2 polylines by string pulling.
+Planners: rrtstar (the default) and bitstar (optimising ClearanceObjective, or path length with
+clearance_cost_weight = 0), informedrrtstar (path length: its informed sampling needs a cost-to-go
+heuristic), rrtconnect (first solution), astar (the study's grid A*, a baseline). Both shortcut their se2 polylines by string pulling.
 
 Determinism: OMPL's RNG is seeded from the scenario seed; a query stops at its first solution
 (rrtconnect) or after `check_budget` validity checks (all planners; the optimising ones spend it
@@ -39,6 +42,7 @@ where that stretch ends, so a replan never asks for a turn the robot is too fast
 
 from __future__ import annotations
 
+import functools
 import heapq
 import math
 from dataclasses import dataclass, field
@@ -300,7 +304,12 @@ def ompl_plan(fp: GridFootprint, start, goal, params: PlannerParams, need: float
     out = None
     if valid(a) and valid(b):
         if params.planner != "rrtconnect":  # RRTConnect stops at its first solution
-            setup.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+            # informed sampling needs a cost-to-go heuristic the bindings cannot take from Python:
+            # informedrrtstar keeps path length
+            plain = params.clearance_cost_weight <= 0 or params.planner == "informedrrtstar"
+            objective = (ob.PathLengthOptimizationObjective(si) if plain
+                         else clearance_objective_type()(si, clearance, params))
+            setup.setOptimizationObjective(objective)
         budget = checks[0] + params.check_budget
         import time  # the cap counts this thread's CPU, not wall time: load cannot cut a query short
 
@@ -322,6 +331,8 @@ def ompl_plan(fp: GridFootprint, start, goal, params: PlannerParams, need: float
                                for i in range(path.getStateCount())])
             out = states
         setup.setStateValidityChecker(lambda s: True)  # drop the closure's captures (nanobind leaks)
+        if params.planner != "rrtconnect":
+            setup.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))  # and the objective's
     info["checks"] += checks[0]
     if out is None:
         return None
@@ -329,6 +340,32 @@ def ompl_plan(fp: GridFootprint, start, goal, params: PlannerParams, need: float
         return drivable(fp, out[:, :2], start, goal, params, need)
     out[-1, 2] = goal[2]
     return np.column_stack((out, fp.clearances(out)))
+
+
+@functools.cache
+def clearance_objective_type():
+    """ob.OptimizationObjective subclass whose motion cost is the costmap's: length x (1 + weight
+    exp(-(clearance - clearance_m) / scale)) at the motion's midpoint. Built on first use (OMPL is
+    imported lazily). The bindings dispatch a Python motionCost of the base class (checked: RRT*
+    calls it); StateCostIntegralObjective's stateCost hook is not dispatched."""
+    from ompl import base as ob
+
+    class ClearanceObjective(ob.OptimizationObjective):
+        def __init__(self, si, clearance, params: PlannerParams):
+            super().__init__(si)
+            self.clearance = clearance
+            self.weight, self.scale, self.floor = (params.clearance_cost_weight, params.clearance_cost_scale_m,
+                                                  params.clearance_m)
+
+        def stateCost(self, s):
+            return ob.Cost(0.0)
+
+        def motionCost(self, s1, s2):
+            c = self.clearance((s1.getX() + s2.getX()) / 2, (s1.getY() + s2.getY()) / 2, s1.getYaw())
+            length = self.getSpaceInformation().distance(s1, s2)
+            return ob.Cost(length * (1.0 + self.weight * math.exp(-max(c - self.floor, 0.0) / self.scale)))
+
+    return ClearanceObjective
 
 
 def _ompl_yaw(yaw: float) -> float:

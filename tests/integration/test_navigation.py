@@ -42,7 +42,7 @@ def test_a_seeded_pair_is_reached_with_clearance_and_no_collision(pair_run):
     nav = summary["navigation"]
     assert nav["min_clearance_m"] >= 0.10  # ground-truth footprint to the world's solids
     assert nav["planning_queries"] >= 1 and nav["planning_time_p50_s"] > 0
-    assert nav["planner"] == "rrtconnect" and nav["motion_model"] == "se2"
+    assert nav["planner"] == PlannerParams().planner and nav["motion_model"] == "se2"
     assert summary["path"]["max_dev_m"] <= 0.2
 
 

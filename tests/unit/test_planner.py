@@ -95,7 +95,7 @@ def wall_with_gap(gap_y=(2.0, 4.0)):
     return cost, grid
 
 
-@pytest.mark.parametrize("planner,model", [("rrtconnect", "se2"), ("rrtconnect", "dubins"),
+@pytest.mark.parametrize("planner,model", [("rrtconnect", "se2"), ("rrtstar", "se2"), ("rrtconnect", "dubins"),
                                            ("rrtconnect", "reeds_shepp"), ("bitstar", "se2"),
                                            ("astar", "se2")])
 def test_plans_keep_the_clearance_and_join_start_and_goal(planner, model):
@@ -181,3 +181,24 @@ def test_a_moving_robot_keeps_the_stretch_it_cannot_stop_before():
     standing = PlannerCore(PlannerParams(), ROBOT, seed=1)
     standing.path, standing.goal = old, goal
     assert np.allclose(standing.update(cost, grid, pose, goal, v=0.0).path[0, :2], pose[:2], atol=0.06)
+
+
+def test_the_clearance_objective_trades_length_for_room_around_a_corner():
+    """RRT* with path length alone hugs the wall's end; with the costmap cost it keeps off it."""
+    from ompl import util as ou
+
+    cost, grid = empty_grid()
+    fill(cost, grid, 3.8, 4.2, 0.0, 3.2)  # a wall from the south, open above y = 3.2
+    fp = footprint(cost, grid)
+    start, goal = (1.5, 1.5, 0.0), (6.5, 1.5, 0.0)
+    found = {}
+    for weight in (0.0, 4.0):
+        ou.RNG.setSeed(11)
+        params = PlannerParams(planner="rrtstar", check_budget=30000, clearance_cost_weight=weight)
+        path, info = plan_path(fp, start, goal, params)
+        assert path is not None, info
+        found[weight] = path
+    near = {w: float(p[:, 3].min()) for w, p in found.items()}
+    length = {w: float(np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1).sum()) for w, p in found.items()}
+    assert near[4.0] > near[0.0] + 0.1, near
+    assert length[4.0] > length[0.0], length  # the room is paid for in length
