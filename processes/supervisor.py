@@ -50,6 +50,9 @@ STOP_GRACE_S = 10.0  # [s] wall a process gets to finish its recording after SIG
 RESTARTABLE = ("estimator", "mapper", "planner", "controller")
 MAX_RESTARTS = 3
 RESTART_BACKOFF_S = 0.5  # [s] before the first restart, doubling after each
+# realtime only: niceness of every process but the sim, so that on a busy machine the clock's
+# owner is scheduled first (a soak on 2 cores saw ticks up to 75 ms behind schedule without it)
+REALTIME_NICE = 5
 READY_TIMEOUT_S = 60.0
 
 
@@ -244,16 +247,24 @@ def _spawn(name: str, args, scenario_path: str, connect: str, out: Path, rid: st
         cmd.append("--realtime")
     if args.no_record:
         cmd.append("--no-record")
+    # realtime: the sim keeps the 60 Hz clock; the processes that follow it yield the CPU to it
+    nice = REALTIME_NICE if args.realtime and name != "sim" else 0
     with open(out / f"{name}.log", "a" if instance else "w") as logf:  # the child keeps its copy
-        return _popen(cmd, logf)
+        return _popen(cmd, logf, nice)
 
 
-def _popen(cmd: list[str], logf) -> subprocess.Popen:
+def _popen(cmd: list[str], logf, nice: int = 0) -> subprocess.Popen:
     # its own process group: Ctrl-C on the terminal reaches the supervisor, which stops the rest
     # headless offscreen GL for the sim's camera, chosen before mujoco is imported (a user's wins)
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+
+    def child() -> None:
+        _die_with_parent()
+        if nice:
+            os.nice(nice)
+
     return subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, start_new_session=True, env=env,
-                            preexec_fn=_die_with_parent)
+                            preexec_fn=child)
 
 
 def _clear_previous_run(out: Path) -> None:
