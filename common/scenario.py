@@ -254,7 +254,7 @@ class PlannerParams:
     PLANNERS = ("rrtconnect", "rrtstar", "informedrrtstar", "bitstar", "astar")
     MOTION_MODELS = ("se2", "reeds_shepp", "dubins")
 
-    planner: str = "rrtstar"  # one of PLANNERS (rrtstar: optimises ClearanceObjective); astar: the study's grid baseline
+    planner: str = "rrtconnect"  # one of PLANNERS (rrtstar, bitstar: optimise ClearanceObjective); astar: the study's grid baseline
     motion_model: str = "se2"  # se2: turns on the spot (Nova Carter); reeds_shepp, dubins: turning radius
     turning_radius_m: float = 0.8  # [m] reeds_shepp and dubins only
     clearance_m: float = 0.15  # [m] the footprint never plans closer than this to a lethal cell

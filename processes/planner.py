@@ -23,9 +23,13 @@ Motion models (`planner.motion_model`): se2 (the Nova Carter turns on the spot: 
 polyline driven with the heading along each segment and turns on the spot at its corners, start
 and end; that drive is checked again, pose by pose and turn by turn, before it is accepted),
 reeds_shepp and dubins (OMPL's curves with `turning_radius_m`; reeds_shepp reverses at cusps).
-Planners: rrtstar (the default) and bitstar (optimising ClearanceObjective, or path length with
-clearance_cost_weight = 0), informedrrtstar (path length: its informed sampling needs a cost-to-go
-heuristic), rrtconnect (first solution), astar (the study's grid A*, a baseline). Both shortcut their se2 polylines by string pulling.
+Planners: rrtconnect (the default: first solution, clearance from the two-tier ask above), rrtstar
+and bitstar (optimising ClearanceObjective, or path length with clearance_cost_weight = 0),
+informedrrtstar (path length: its informed sampling needs a cost-to-go heuristic), astar (the
+study's grid A*, a baseline). On `default`, RRT* with the objective keeps more room (5th-percentile
+clearance 0.50 vs 0.47 m; worst of 20 seeded pairs 0.20 vs 0.16 m) for 60 instead of 15-25 ms a
+query; it is not the default because its routes view the shelves' faces more at grazing angles and
+the map's IoU against ground truth measured 0.88 instead of 0.92. Both shortcut their se2 polylines by string pulling.
 
 Determinism: OMPL's RNG is seeded from the scenario seed; a query stops at its first solution
 (rrtconnect) or after `check_budget` validity checks (all planners; the optimising ones spend it
@@ -339,7 +343,13 @@ def ompl_plan(fp: GridFootprint, start, goal, params: PlannerParams, need: float
     if model == "se2":
         return drivable(fp, out[:, :2], start, goal, params, need)
     out[-1, 2] = goal[2]
-    return np.column_stack((out, fp.clearances(out)))
+    cleared = fp.clearances(out)
+    # OMPL checks motions at a resolution; the interpolated curve between its checks (and after the
+    # B-spline) may come a few mm closer: such a path does not keep what was asked
+    if (cleared < _required(fp, out[:, :2], start, goal, need) - 1e-9).any():
+        info["curve_too_close"] = info.get("curve_too_close", 0) + 1
+        return None
+    return np.column_stack((out, cleared))
 
 
 @functools.cache
