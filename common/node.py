@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import gc
 import logging
 import os
 import signal
@@ -416,6 +417,8 @@ def open_context(name: str, doc: str, argv) -> tuple[Context, object, threading.
     mcap = McapSink(args.out / f"{stem}.mcap") if record else NullMcap()
     rerun = RerunSink(args.out / f"{stem}.rrd", args.recording_id) if record else NullRerun()
     ctx = Context(name, args, scenario, bus, rerun, log, RateLimitedLog(log))
+    gc.callbacks.append(GC_PAUSES)
+    gc.freeze()  # what start-up built (modules, the typestore, the scenario) is never garbage
     return ctx, mcap, stop_on_signals()
 
 
@@ -427,6 +430,7 @@ def run_process(name: str, doc: str, make_shell, argv=None) -> int:
     inbox = Inbox(name, inputs, ctx.args.realtime, ctx.drops)
     try:
         shell = make_shell(ctx)
+        gc.freeze()  # nor is what the shell built (MuJoCo, OMPL, the cores)
         outbox = Outbox(ctx.bus, [t for t in TOPICS if TOPICS[t].publisher == name] + ["events"], mcap)
         for topic_name in {i.topic for i in inputs}:
             ctx.bus.subscribe(topic_name, inbox.callback(topic_name))
@@ -482,9 +486,34 @@ def _loop(name, ctx, shell, inbox, outbox, stop) -> None:
     ctx.stats["resent"] = resent
 
 
+class GcPauses:
+    """The garbage collector's pauses in this process (gc.callbacks): how many, the longest, and
+    how many over 10 ms, so a late tick can be told from a collection."""
+
+    def __init__(self):
+        self.started: float | None = None
+        self.count, self.over_10ms, self.max_s, self.total_s = 0, 0, 0.0, 0.0
+
+    def __call__(self, phase: str, info: dict) -> None:
+        if phase == "start":
+            self.started = time.perf_counter()
+        elif self.started is not None:
+            d = time.perf_counter() - self.started
+            self.count += 1
+            self.over_10ms += int(d > 0.010)
+            self.max_s, self.total_s = max(self.max_s, d), self.total_s + d
+
+    def figures(self) -> dict:
+        return {"collections": self.count, "over_10ms": self.over_10ms, "max_ms": 1e3 * self.max_s,
+                "total_ms": 1e3 * self.total_s}
+
+
+GC_PAUSES = GcPauses()
+
+
 def write_stats(ctx: Context, published: int) -> None:
-    """<stem>.stats.json in the run folder: counters, drops per topic, what the shell added."""
-    ctx.stats.update(published=published, dropped=ctx.drops.counts)
+    """<stem>.stats.json in the run folder: counters, drops per topic, GC pauses, what the shell added."""
+    ctx.stats.update(published=published, dropped=ctx.drops.counts, gc_pauses=GC_PAUSES.figures())
     if ctx.drops.counts:
         ctx.log.warning("dropped inputs: %s", ctx.drops.counts)
     out = ctx.args.out
