@@ -260,27 +260,27 @@ class MapperCore:
         n = int(on_map.sum())
         if n < max(p.match_min_returns, p.match_min_support * len(ranges)):
             return base
-        w = p.match_prior_weight * n
-
-        def prior(ox, oy, th):
-            return w * ((ox[:, None] ** 2 + oy[None, :] ** 2) / p.match_window_m ** 2 + (th / p.match_window_rad) ** 2)
+        w = p.match_prior_weight * n  # the prior's weight: per scored return
 
         best, best_score = (0.0, 0.0, 0.0), -np.inf
-        for th, v in coarse:
-            score = v[:, :, on_map].sum(axis=2) - prior(offs, offs, th)
+
+        def consider(values, ox, oy, th) -> None:
+            nonlocal best, best_score
+            score = values.sum(axis=2) - w * ((ox[:, None] ** 2 + oy[None, :] ** 2) / p.match_window_m ** 2
+                                              + (th / p.match_window_rad) ** 2)
             i, j = np.unravel_index(int(np.argmax(score)), score.shape)
             if score[i, j] > best_score:
-                best, best_score = (float(offs[i]), float(offs[j]), float(th)), float(score[i, j])
+                best, best_score = (float(ox[i]), float(oy[j]), float(th)), float(score[i, j])
+
+        for th, v in coarse:
+            consider(v[:, :, on_map], offs, offs, th)
         angles, ranges = angles[on_map], ranges[on_map]
         step_xy, step_th, n_xy, n_th = stages[1]
         centre = best
         offs_x = centre[0] + np.arange(-n_xy, n_xy + 1) * step_xy
         offs_y = centre[1] + np.arange(-n_xy, n_xy + 1) * step_xy
         for th in centre[2] + np.arange(-n_th, n_th + 1) * step_th:
-            score = self._match_values(base, th, offs_x, offs_y, angles, ranges).sum(axis=2) - prior(offs_x, offs_y, th)
-            i, j = np.unravel_index(int(np.argmax(score)), score.shape)
-            if score[i, j] > best_score:
-                best, best_score = (float(offs_x[i]), float(offs_y[j]), float(th)), float(score[i, j])
+            consider(self._match_values(base, th, offs_x, offs_y, angles, ranges), offs_x, offs_y, th)
         k = p.match_gain
         fitted = (base[0] + k * best[0], base[1] + k * best[1], base[2] + k * best[2])
         self.map_from_odom = compose(fitted, invert(odom_from_lidar))
