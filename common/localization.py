@@ -10,6 +10,7 @@ hold the same transform on the same ticks, so they agree on the pose when the go
 from __future__ import annotations
 
 from common.geometry import compose
+from common.goals import GoalSequence
 
 
 class MapFrame:
@@ -27,3 +28,28 @@ class MapFrame:
     def pose(self, odom_pose) -> tuple[float, float, float]:
         """(x, y, yaw) in the map of the estimate's (x, y, yaw, ...)."""
         return compose(self.map_from_odom, tuple(float(v) for v in odom_pose[:3]))
+
+
+class DriveInputs:
+    """What the planner and controller both take from a tick's inputs, the same way: the pose to
+    drive by (estimate/<drive-with> in the map frame) and the goal to drive to (the scenario's goals
+    in order; a goal_pose message not seen before is the supervisor re-sending the current goal to a
+    restarted process, which resumes there)."""
+
+    def __init__(self, scenario, estimate_topic: str):
+        self.frame = MapFrame()
+        self.goals = GoalSequence.of(scenario)
+        self.estimate = estimate_topic
+        self._goal_msg = None  # the goal_pose message last acted on
+
+    def update(self, tick: int, inputs: dict):
+        """((x, y, yaw) in the map, goal (x, y, yaw)); raises MessageRejected for a bad input."""
+        from common import messages
+
+        self.frame.update(inputs)
+        pose = self.frame.pose(messages.odometry_state(inputs[self.estimate]))
+        msg = inputs.get("goal_pose")
+        if msg is not None and msg is not self._goal_msg:
+            self._goal_msg = msg
+            self.goals.resume_at(messages.pose_xyyaw(msg.pose))
+        return pose, self.goals.update(tick, pose)

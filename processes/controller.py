@@ -30,8 +30,7 @@ import numpy as np
 from common.clock import DT_S
 from common.footprint import points_in_rectangle
 from common.geometry import wrap_angle
-from common.goals import GoalSequence
-from common.localization import MapFrame
+from common.localization import DriveInputs
 from common.scenario import ControllerParams, RobotParams
 from common.topics import LIVE_EVERY_TICKS
 
@@ -297,11 +296,9 @@ class Shell:
     def __init__(self, ctx):
         self.ctx = ctx
         sc = ctx.scenario
-        self.goals = GoalSequence.of(sc)
         self.core = ControllerCore(sc.controller, sc.robot)
         self.estimate = f"estimate/{ctx.args.drive_with}"
-        self.frame = MapFrame()
-        self.goal_msg = None  # the goal_pose message last acted on
+        self.drive = DriveInputs(sc, self.estimate)
         self.plan: np.ndarray | None = None
         self.announced = False
         self.announced_goal = 0  # the goal index last announced with a `waypoint` event
@@ -317,12 +314,7 @@ class Shell:
 
         ns = tick_to_ns(tick)
         try:
-            self.frame.update(inputs)
-            pose = self.frame.pose(messages.odometry_state(inputs[self.estimate]))
-            if inputs.get("goal_pose") is not None and inputs["goal_pose"] is not self.goal_msg:
-                self.goal_msg = inputs["goal_pose"]  # a new one: the supervisor re-sent the current goal
-                self.goals.resume_at(messages.pose_xyyaw(self.goal_msg.pose))
-            goal = self.goals.update(tick, pose)
+            pose, goal = self.drive.update(tick, inputs)
             if inputs.get("plan") is not None:
                 msg = inputs["plan"]
                 self.plan = np.column_stack((messages.path_xyyaw(msg), messages.path_z(msg)))
@@ -339,11 +331,11 @@ class Shell:
         if tick % LIVE_EVERY_TICKS == 0:
             self.ctx.rerun.scalars("metrics/cmd_vel", [cmd.v, cmd.w])
         out = [("cmd_vel", messages.twist_stamped(ns, cmd.v, cmd.w))]
-        if self.goals.index > self.announced_goal:
-            self.announced_goal = self.goals.index
-            self.ctx.log.info("on to goal %d of %d at t=%.2f s", self.goals.index + 1, len(self.goals.goals),
+        if self.drive.goals.index > self.announced_goal:
+            self.announced_goal = self.drive.goals.index
+            self.ctx.log.info("on to goal %d of %d at t=%.2f s", self.drive.goals.index + 1, len(self.drive.goals.goals),
                               tick * DT_S)
-            out.append(("events", messages.event("waypoint", ns, "controller", index=self.goals.index,
+            out.append(("events", messages.event("waypoint", ns, "controller", index=self.drive.goals.index,
                                                  x=goal[0], y=goal[1])))
         if cmd.mode == "arrived" and not self.announced:
             self.announced = True

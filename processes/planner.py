@@ -55,8 +55,7 @@ import numpy as np
 
 from common.footprint import GridFootprint, distance_field
 from common.geometry import point_to_polyline_distance, wrap_angle
-from common.goals import GoalSequence
-from common.localization import MapFrame
+from common.localization import DriveInputs
 from common.grid import GridSpec
 from common.scenario import PlannerParams, RobotParams
 
@@ -446,11 +445,9 @@ class Shell:
     def __init__(self, ctx):
         sc = ctx.scenario
         self.ctx = ctx
-        self.goals = GoalSequence.of(ctx.scenario)
         self.core = PlannerCore(sc.planner, sc.robot, sc.seed)
         self.estimate = f"estimate/{ctx.args.drive_with}"
-        self.frame = MapFrame()
-        self.goal_msg = None  # the goal_pose message last acted on
+        self.drive = DriveInputs(sc, self.estimate)
         ctx.stats.update(planning_time_s=[], plan_checks=[], replan_reasons={}, failures=0,
                          planner=sc.planner.planner, motion_model=sc.planner.motion_model)
 
@@ -470,12 +467,7 @@ class Shell:
         if "costmap" not in inputs:
             return current_plan()
         try:
-            self.frame.update(inputs)
-            pose = self.frame.pose(messages.odometry_state(inputs[self.estimate]))
-            if inputs.get("goal_pose") is not None and inputs["goal_pose"] is not self.goal_msg:
-                self.goal_msg = inputs["goal_pose"]  # a new one: the supervisor re-sent the current goal
-                self.goals.resume_at(messages.pose_xyyaw(self.goal_msg.pose))
-            goal = self.goals.update(tick, pose)
+            pose, goal = self.drive.update(tick, inputs)
             cost = messages.grid_array(inputs["costmap"])
         except MessageRejected as exc:
             self.ctx.drops.drop("inputs", str(exc))
