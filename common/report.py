@@ -64,24 +64,20 @@ def read_corrections(mcap: Path, namespace: str) -> tuple[np.ndarray, np.ndarray
     return np.array(ticks, dtype=np.int64), np.array(values, dtype=float).reshape(-1, 3)
 
 
-def drive_pose_errors(out: Path, namespace: str, drive_with: str, by_tick: dict, gt: np.ndarray) -> dict | None:
-    """Errors of the pose the planner and controller drove by: estimate/<drive_with> of each tick
-    moved by the newest map_odom stamped at least PIPELINE_LAG ticks before (what they held)."""
-    from common.geometry import wrap_angle
+def drive_pose_errors(out: Path, namespace: str, ticks: np.ndarray, est: np.ndarray, gt: np.ndarray) -> dict | None:
+    """Errors of the pose the planner and controller drove by: the drive estimate of each tick
+    (ticks, est (N, >= 3)) moved by the newest map_odom stamped at least PIPELINE_LAG ticks before
+    (what they held); gt (N, >= 3) at the same ticks."""
+    from common.geometry import compose
     from common.topics import PIPELINE_LAG
 
-    ticks, est = read_states(out / "estimator.mcap", f"estimate/{drive_with}", namespace)
-    c_ticks, corr = read_corrections(out / "mapper.mcap", namespace)
-    keep = np.array([int(k) in by_tick for k in ticks], dtype=bool)
-    ticks, est = ticks[keep], est[keep]
     if not len(ticks):
         return None
-    i = np.searchsorted(c_ticks, ticks - PIPELINE_LAG, side="right") - 1
-    c = np.where((i >= 0)[:, None], corr[np.maximum(i, 0)] if len(corr) else 0.0, 0.0)
-    cos, sin = np.cos(c[:, 2]), np.sin(c[:, 2])
-    pose = np.column_stack((c[:, 0] + cos * est[:, 0] - sin * est[:, 1],
-                            c[:, 1] + sin * est[:, 0] + cos * est[:, 1], wrap_angle(c[:, 2] + est[:, 2])))
-    return {"drive_with": drive_with, **estimation_errors(gt[[by_tick[int(k)] for k in ticks], :3], pose)}
+    c_ticks, corr = read_corrections(out / "mapper.mcap", namespace)
+    held = np.searchsorted(c_ticks, ticks - PIPELINE_LAG, side="right") - 1
+    identity = (0.0, 0.0, 0.0)
+    pose = np.array([compose(tuple(corr[i]) if i >= 0 else identity, tuple(e[:3])) for i, e in zip(held, est)])
+    return estimation_errors(gt[:, :3], pose)
 
 
 def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: float, rerun,
@@ -105,6 +101,7 @@ def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: f
     if len(gt_ticks):
         write_tum(out / "trajectories" / "ground_truth.tum", gt_ticks / CLOCK_HZ, gt[:, :3])
     estimation = {}
+    localization = None
     by_tick = {int(k): i for i, k in enumerate(gt_ticks)}
     for mode in ESTIMATE_MODES:
         ticks, est = read_states(out / "estimator.mcap", f"estimate/{mode}", namespace)
@@ -118,7 +115,8 @@ def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: f
             estimation[mode] = estimation_errors(ref[:, :3], est[:, :3])
             err = np.linalg.norm(est[:, :2] - ref[:, :2], axis=1)
             log_series(rerun, f"metrics/position_error/{mode}", ticks, err)
-    localization = drive_pose_errors(out, namespace, drive_with, by_tick, gt)
+            if mode == drive_with:
+                localization = {"drive_with": drive_with, **drive_pose_errors(out, namespace, ticks, est, ref)}
     from common.nees import add_to_summary  # heading errors, the EKF's NEES (issue 4)
     add_to_summary(out, namespace, gt_ticks, gt, estimation, rerun)
     plans = read_plans(out / "planner.mcap", namespace)
