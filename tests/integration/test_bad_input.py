@@ -11,7 +11,6 @@ from __future__ import annotations
 import copy
 import json
 import os
-import socket
 import subprocess
 import sys
 import threading
@@ -25,6 +24,7 @@ from common.clock import tick_to_ns
 from common.codec import decode, encode
 from common.sinks import read_mcap
 from common.topics import TOPICS
+from processes.supervisor import free_port
 
 REPO = Path(__file__).resolve().parents[2]
 FAR_FUTURE_NS = tick_to_ns(10**9)
@@ -122,16 +122,10 @@ def _size(path: Path) -> int:
     return path.stat().st_size if path.exists() else 0
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_bad_input_on_every_topic_is_dropped_and_the_run_carries_on(tmp_path):
     from common.bus import Bus
 
-    port = _free_port()
+    port = free_port()
     out = tmp_path / "fuzz"
     env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
     proc = subprocess.Popen([sys.executable, "-m", "processes.supervisor", "run", "--out", str(out),

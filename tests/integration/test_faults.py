@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from common.sinks import mcap_is_complete, read_mcap
+from tests.integration.runs import pids_of, sigkill_the, wait_for_line
 
 REPO = Path(__file__).resolve().parents[2]
 ENV = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
@@ -26,28 +27,12 @@ def start_run(out: Path, *extra: str) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True)
 
 
-def wait_for_line(path: Path, text: str, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if path.exists() and text in path.read_text(errors="replace"):
-            return True
-        time.sleep(0.2)
-    return False
-
-
-def pids_of(pattern: str) -> list[int]:
-    found = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True).stdout.split()
-    return [int(p) for p in found]
-
-
 def test_a_killed_estimator_is_restarted_and_the_run_reaches_the_goal(tmp_path):
     out = tmp_path / "kill_estimator"
     proc = start_run(out)
     assert wait_for_line(out / "sim.log", "all processes ready", 120), "the run did not start"
     time.sleep(4.0)  # well into the drive
-    victims = pids_of(f"processes.estimator .*{out}")
-    assert len(victims) == 1
-    os.kill(victims[0], signal.SIGKILL)
+    sigkill_the("estimator", out)
     stdout, stderr = proc.communicate(timeout=400)
     assert "estimator vanished" in stderr and "restart 1/3" in stderr, stderr
     assert proc.returncode == 0, stdout + stderr
@@ -94,9 +79,7 @@ def test_a_controller_killed_after_the_first_goal_resumes_at_the_second(tmp_path
     proc = start_run(out, "--scenario", str(scenario))
     assert wait_for_line(out / "controller.log", "on to goal 2 of 2", 180), "the first goal was not passed"
     time.sleep(1.0)  # on past the first goal's waypoint radius: a restart at goal 1 would turn back
-    victims = pids_of(f"processes.controller .*{out}")
-    assert len(victims) == 1
-    os.kill(victims[0], signal.SIGKILL)
+    sigkill_the("controller", out)
     stdout, stderr = proc.communicate(timeout=400)
     assert "restart 1/3" in stderr and "goal_pose re-sent: goal 2 of 2" in stderr, stderr
     assert proc.returncode == 0, stdout + stderr

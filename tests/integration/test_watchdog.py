@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import threading
@@ -24,6 +23,8 @@ from common.scenario import load
 from common.sinks import mcap_is_complete, read_mcap
 from common.topics import TOPICS
 from processes.sim import WATCHDOG_DECEL_SHARE
+from processes.supervisor import free_port
+from tests.integration.runs import sigkill_the, wait_for_line
 
 REPO = Path(__file__).resolve().parents[2]
 ENV = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
@@ -40,28 +41,6 @@ STOP_SLACK_TICKS = 10
 # the old ramp at the full limit measured 3.0, a step to zero ~48).
 DECEL_HALF_WINDOW = 2
 DECEL_TOL_MPS2 = 0.2
-
-
-def free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_for_line(path: Path, text: str, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if path.exists() and text in path.read_text(errors="replace"):
-            return True
-        time.sleep(0.2)
-    return False
-
-
-def pids_of(pattern: str) -> list[int]:
-    found = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True).stdout.split()
-    return [int(p) for p in found]
 
 
 class Tap:
@@ -118,9 +97,7 @@ def test_the_watchdog_stops_the_robot_within_the_decel_limit_when_the_controller
                     run_len = run_len + 1 if v >= 0.95 * cruise else 0
                 seen = len(gt)
                 time.sleep(0.02)
-            victims = pids_of(f"processes.controller .*{out}")
-            assert len(victims) == 1, victims
-            os.kill(victims[0], signal.SIGKILL)
+            sigkill_the("controller", out)
             killed_at = time.monotonic()
             time.sleep(0.3)  # what was in flight at the kill lands
             before = [ns_to_tick(messages.stamp_ns(decode(raw, TOPICS["cmd_vel"].msgtype)))
