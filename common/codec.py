@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import struct
 from functools import cache
 
 from rosbags.typesys import Stores, get_typestore
@@ -34,6 +35,19 @@ def decode(raw: bytes, msgtype: str):
     except Exception as exc:  # struct.error, IndexError, UnicodeDecodeError, ... from garbage bytes
         raise CodecError(f"{len(raw)} bytes do not decode as {msgtype}: {exc}") from exc
     return msg
+
+
+_STAMP_LE, _STAMP_BE = struct.Struct("<iI"), struct.Struct(">iI")
+
+
+def peek_stamp_ns(raw: bytes) -> int | None:
+    """The stamp [ns] of a CDR message whose first field is a builtin_interfaces/Time (every
+    header-first type, and Clock), read from bytes 4-12 without decoding; None when too short.
+    Whether the rest decodes is decode's business."""
+    if len(raw) < 12:
+        return None
+    sec, nanosec = (_STAMP_LE if raw[1] & 1 else _STAMP_BE).unpack_from(raw, 4)
+    return sec * 1_000_000_000 + nanosec
 
 
 @cache

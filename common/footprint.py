@@ -13,6 +13,7 @@ takes a cell diagonal off, so a grid clearance is a lower bound of the true one.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -50,6 +51,29 @@ def distance_field(cost: np.ndarray, resolution_m: float) -> np.ndarray:
     return np.maximum(d, 0.0)
 
 
+def clearances_to_cells(poses: np.ndarray, cells: np.ndarray, grid: GridSpec, length_m: float,
+                        width_m: float) -> np.ndarray:
+    """(N,) footprint clearance [m] of (N, 3) poses to the lethal cells `cells` (M, 2) (column,
+    row) alone: what GridFootprint.clearances gives on the distance field of just those cells, at
+    the cost of N x discs x M distances instead of a whole-map transform (inf when M is 0; -1 for a
+    pose whose cover leaves the grid). A new lethal cell only lowers clearances, so min() of the
+    old clearances and this is the clearance on the grown map."""
+    poses = np.atleast_2d(poses)
+    centres, radius = disc_cover(length_m, width_m)
+    out = np.full(len(poses), np.inf)
+    if not len(cells):
+        return out
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    cells = np.asarray(cells, dtype=float)
+    for u in centres:
+        q = grid.to_cell(np.column_stack((poses[:, 0] + c * u, poses[:, 1] + s * u)))
+        gap = np.hypot(q[:, 0, None] - cells[None, :, 0], q[:, 1, None] - cells[None, :, 1]).min(axis=1)
+        d = np.maximum(gap * grid.resolution_m - grid.resolution_m * math.sqrt(2.0), 0.0)
+        d[~grid.inside(q[:, 0], q[:, 1])] = -1.0 + radius
+        out = np.minimum(out, d)
+    return out - radius
+
+
 class GridFootprint:
     """Footprint clearance over one distance field; `clearance(x, y, yaw)` is the hot call."""
 
@@ -57,10 +81,15 @@ class GridFootprint:
         self.dist, self.grid = dist, grid
         self.centres, self.radius = disc_cover(length_m, width_m)
         self._centres = [float(u) for u in self.centres]
-        self._rows = dist.tolist()  # Python lists: ~3x faster per lookup than numpy scalars
         self._ox, self._oy = grid.origin_xy
         self._inv = 1.0 / grid.resolution_m
         self._w, self._h = grid.width, grid.height
+
+    @functools.cached_property
+    def _rows(self) -> list[list[float]]:
+        """The field as Python lists, ~3x faster per lookup than numpy scalars; built on the first
+        point query (a planning query), not for the vectorised checks."""
+        return self.dist.tolist()
 
     def clearance(self, x: float, y: float, yaw: float) -> float:
         """[m] from the footprint (disc cover) to the nearest lethal cell; -1 off the grid."""

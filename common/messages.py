@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from functools import cache
+from operator import attrgetter
 
 import numpy as np
 from rosbags.typesys.base import Nodetype
@@ -34,6 +36,11 @@ def time_msg(ns: int):
 
 def header(ns: int, frame_id: str = WORLD_FRAME):
     return Header(stamp=time_msg(ns), frame_id=frame_id)
+
+
+def restamped(msg, ns: int):
+    """A copy of a header-first message with header.stamp set to ns (the rest shared, not copied)."""
+    return replace(msg, header=replace(msg.header, stamp=time_msg(ns)))
 
 
 def stamp_ns(msg) -> int:
@@ -178,17 +185,30 @@ def path(ns: int, poses_xyyaw: np.ndarray):
 
 
 def path_xyyaw(msg) -> np.ndarray:
+    """(N, 3) x, y, yaw of a Path's poses; MessageRejected if any is not finite."""
     if not msg.poses:
         return np.zeros((0, 3))
-    return np.array([pose_xyyaw(ps.pose) for ps in msg.poses])
+    xyq = require_finite(np.array([(p.x, p.y, q.x, q.y, q.z, q.w) for p, q in
+                                   ((ps.pose.position, ps.pose.orientation) for ps in msg.poses)]), "pose")
+    qx, qy, qz, qw = xyq[:, 2], xyq[:, 3], xyq[:, 4], xyq[:, 5]
+    yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return np.column_stack((xyq[:, :2], yaw))
 
 
-def path_with_z(ns: int, poses_xyyawz: np.ndarray):
-    """nav_msgs/Path through (N, 4) (x [m], y [m], yaw [rad], z): the planner's z is the clearance [m]."""
+def path_with_z(ns: int, poses_xyyawz: np.ndarray, poses_ns: int | None = None, poses: list | None = None):
+    """nav_msgs/Path through (N, 4) (x [m], y [m], yaw [rad], z): the planner's z is the clearance [m].
+    The poses are stamped poses_ns (default ns); `poses`, when given, are those PoseStamped, already
+    built (a plan sent again: only the Path's own stamp is new)."""
+    if poses is None:
+        poses = path_poses(ns if poses_ns is None else poses_ns, poses_xyyawz)
+    return TYPES["nav_msgs/msg/Path"](header=header(ns), poses=poses)
+
+
+def path_poses(ns: int, poses_xyyawz: np.ndarray) -> list:
+    """The PoseStamped list of path_with_z, every pose stamped ns."""
     PoseStamped = TYPES["geometry_msgs/msg/PoseStamped"]
     h = header(ns)
-    return TYPES["nav_msgs/msg/Path"](
-        header=h, poses=[PoseStamped(header=h, pose=pose(x, y, yaw, z)) for x, y, yaw, z in poses_xyyawz])
+    return [PoseStamped(header=h, pose=pose(x, y, yaw, z)) for x, y, yaw, z in poses_xyyawz.tolist()]
 
 
 def path_z(msg) -> np.ndarray:
@@ -259,8 +279,50 @@ def _float_fields(msgtype: str) -> tuple:
     return tuple(out)
 
 
+@cache
+def _finite_check(msgtype: str):
+    """check(msg) -> True when every float field is finite: the dotted paths of the type's float
+    fields flattened once into one attrgetter (scalars), the float arrays, and a checker per
+    sequence of messages; a few us for an Odometry where the walk below takes tens."""
+    scalars, arrays, seqs = [], [], []
+
+    def flatten(mt: str, prefix: str) -> None:
+        for name, kind, sub in _float_fields(mt):
+            path = prefix + name
+            if kind == "scalar":
+                scalars.append(path)
+            elif kind == "array":
+                arrays.append(attrgetter(path))
+            elif kind == "msg":
+                flatten(sub, path + ".")
+            else:
+                seqs.append((attrgetter(path), _finite_check(sub)))
+
+    flatten(msgtype, "")
+    get = attrgetter(*scalars) if len(scalars) > 1 else None
+    one = attrgetter(scalars[0]) if len(scalars) == 1 else None
+    isfinite = math.isfinite
+
+    def check(msg) -> bool:
+        if get is not None and not all(map(isfinite, get(msg))):
+            return False
+        if one is not None and not isfinite(one(msg)):
+            return False
+        for a in arrays:
+            if not np.isfinite(a(msg)).all():
+                return False
+        for items, ok in seqs:
+            if not all(map(ok, items(msg))):
+                return False
+        return True
+
+    return check
+
+
 def non_finite_field(msg, msgtype: str, prefix: str = "") -> str | None:
     """Dotted name of the first float field holding NaN or +-inf, or None when all are finite."""
+    if not prefix and _finite_check(msgtype)(msg):
+        return None  # the common case, checked fast; the walk below names the culprit
     for name, kind, sub in _float_fields(msgtype):
         value = getattr(msg, name)
         if kind == "scalar":

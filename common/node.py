@@ -27,6 +27,7 @@ from pathlib import Path
 from common import messages
 from common.bus import HEALTH_PREFIX, Bus
 from common.clock import ns_to_tick, tick_to_ns
+from common import codec
 from common.codec import decode, encode
 from common.errors import CodecError, MessageRejected, ZenavError
 from common.scenario import Scenario, load
@@ -37,6 +38,7 @@ from common.topics import (DEFAULT_NAMESPACE, ESTIMATE_MODES, PROCESSES, SUPERVI
 READY_PREFIX = "ready"
 FUTURE_WINDOW_TICKS = 600  # a stamp this far ahead of the tick being handled is bogus
 GIVE_UP_AFTER_S = 5.0  # [s] wall: an overtaken tick is handled without what is still missing
+REPEAT_MIN_BYTES = 256  # a payload this long that repeats the previous one but for its stamp is not decoded again
 
 
 def run_and_exit(main) -> None:
@@ -175,21 +177,44 @@ class Inbox:
     def callback(self, topic_name: str):
         msgtype = TOPICS[topic_name].msgtype
         specs = self._by_topic[topic_name]
+        # the plan and the costmap come again and again with only the stamp changed: such a
+        # payload is not decoded (nor checked) again, the previous message is re-stamped
+        repeats = topic_name != "clock"
+        last: list = [None, None]  # payload after the stamp, and its message
 
         def on_payload(raw: bytes) -> None:
+            peeked = codec.peek_stamp_ns(raw)
+            if peeked is not None and not self._wanted(topic_name, specs, ns_to_tick(peeked)):
+                return  # lockstep: a tick this process does not handle (mapper, planner: 5 in 6)
             try:
-                msg = decode(raw, msgtype)
+                if repeats and peeked is not None and len(raw) > REPEAT_MIN_BYTES and raw[12:] == last[0]:
+                    msg = messages.restamped(last[1], peeked)
+                else:
+                    msg = decode(raw, msgtype)
+                    bad = messages.non_finite_field(msg, msgtype)
+                    if bad:
+                        self.drops.drop(topic_name, f"non-finite {bad}")
+                        return
+                    if repeats and peeked is not None and len(raw) > REPEAT_MIN_BYTES:
+                        last[0], last[1] = raw[12:], msg
                 tick = ns_to_tick(messages.stamp_ns(msg))
-                bad = messages.non_finite_field(msg, msgtype)
             except (CodecError, MessageRejected, AttributeError, TypeError) as exc:
                 self.drops.drop(topic_name, str(exc))
-                return
-            if bad:
-                self.drops.drop(topic_name, f"non-finite {bad}")
                 return
             self._store(topic_name, specs, tick, msg)
 
         return on_payload
+
+    def _wanted(self, topic_name: str, specs: list[Input], tick: int) -> bool:
+        """False only for a lockstep input, on its schedule, that no tick still to be handled takes
+        (read without the lock: next_tick only grows, so a stale value only keeps more)."""
+        if self.realtime or topic_name == "clock" or specs[0].latched or not TOPICS[topic_name].due(tick):
+            return True  # off-schedule stamps go on to be counted as drops
+        if self.first_tick is None:
+            return any(runs_at(self.process, tick + s.lag) for s in specs)
+        if tick > self.next_tick + FUTURE_WINDOW_TICKS:
+            return True  # bogus: counted as a drop once decoded
+        return any(tick + s.lag >= self.next_tick and runs_at(self.process, tick + s.lag) for s in specs)
 
     def _store(self, topic_name: str, specs: list[Input], tick: int, msg) -> None:
         with self._cv:

@@ -300,6 +300,7 @@ class Shell:
         self.estimate = f"estimate/{ctx.args.drive_with}"
         self.drive = DriveInputs(sc, self.estimate)
         self.plan: np.ndarray | None = None
+        self._plan_poses: list | None = None  # the poses of the Path self.plan was read from
         self.announced = False
         self.announced_goal = 0  # the goal index last announced with a `waypoint` event
         self.mount = sc.sensors.lidar2d.mount_xyz_m[:2]
@@ -315,9 +316,11 @@ class Shell:
         ns = tick_to_ns(tick)
         try:
             pose, goal = self.drive.update(tick, inputs)
-            if inputs.get("plan") is not None:
-                msg = inputs["plan"]
+            msg = inputs.get("plan")
+            if msg is not None and msg.poses is not self._plan_poses:
+                # a plan sent again arrives re-stamped with the very same poses (node.Inbox)
                 self.plan = np.column_stack((messages.path_xyyaw(msg), messages.path_z(msg)))
+                self._plan_poses = msg.poses
             self._obstacles(inputs)
         except MessageRejected as exc:
             self.ctx.drops.drop("inputs", str(exc))

@@ -53,10 +53,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from common.footprint import GridFootprint, distance_field
+from common.footprint import GridFootprint, clearances_to_cells, distance_field
 from common.geometry import point_to_polyline_distance, wrap_angle
 from common.localization import DriveInputs
-from common.grid import GridSpec
+from common.grid import LETHAL, GridSpec
 from common.scenario import PlannerParams, RobotParams
 
 END_RELAX_M = 0.5  # [m] within this of the start (or goal) a state only has to be collision-free
@@ -119,15 +119,39 @@ class PlannerCore:
         self.goal: tuple[float, float, float] | None = None
         self.plans = 0
         self.failures = 0
+        # the plan's clearance pose by pose on the costmap of the last update, kept up to date
+        # from the cells that turned lethal since (a lower bound: cells that cleared are ignored)
+        self.clear: np.ndarray | None = None
+        self._lethal: np.ndarray | None = None
+        self._grid: GridSpec | None = None
+        self.fields = 0  # whole-map distance fields computed (replans and map changes of shape)
 
     def footprint(self, cost: np.ndarray, grid: GridSpec) -> GridFootprint:
+        self.fields += 1
         return GridFootprint(distance_field(cost, grid.resolution_m), grid, self.robot.length_m,
                              self.robot.width_m)
+
+    def _track(self, cost: np.ndarray, grid: GridSpec) -> None:
+        """Bring `clear` up to date with this costmap: on the same grid, only the cells that turned
+        lethal since the last update are measured against the plan (a few, against the ~3 ms of a
+        whole-map distance field); cells that cleared leave it a lower bound, so a plan can be
+        called blocked too early (it is then re-planned on the exact field), never too late."""
+        lethal = cost == LETHAL
+        if self.path is not None:
+            if self._grid != grid or self._lethal is None or self.clear is None:
+                self.clear = self.footprint(cost, grid).clearances(self.path[:, :3])
+            else:
+                rows, cols = np.nonzero(lethal & ~self._lethal)
+                if len(rows):
+                    near = clearances_to_cells(self.path[:, :3], np.column_stack((cols, rows)), grid,
+                                               self.robot.length_m, self.robot.width_m)
+                    self.clear = np.minimum(self.clear, near)
+        self._lethal, self._grid = lethal, grid
 
     def update(self, cost: np.ndarray, grid: GridSpec, pose: tuple[float, float, float],
                goal: tuple[float, float, float], v: float = 0.0) -> PlanResult:
         """One plan tick: cost (H, W) int8 costmap, pose and goal (x, y, yaw), speed v [m/s]."""
-        fp = self.footprint(cost, grid)
+        self._track(cost, grid)
         i = 0  # the plan's pose nearest the robot: the committed stretch starts there
         reason = ""
         if self.path is not None:
@@ -142,10 +166,11 @@ class PlannerCore:
             else:
                 rest = self.path[i:, :3]
                 far = np.linalg.norm(rest[:, :2] - rest[-1, :2], axis=1) > END_RELAX_M
-                if (fp.clearances(rest[far]) < self.params.blocked_clearance_m).any():
+                if (self.clear[i:][far] < self.params.blocked_clearance_m).any():
                     reason = "plan blocked"
         if not reason:
             return PlanResult(self.path, "ok")
+        fp = self.footprint(cost, grid)
         head = self._committed(fp, i, v) if reason in ("plan blocked", "new goal") else None
         start = pose if head is None else tuple(head[-1, :3])
         path, info = plan_path(fp, start, goal, self.params)
@@ -159,6 +184,7 @@ class PlannerCore:
         if head is not None:
             path = np.vstack((head[:-1], path))
         self.path, self.goal = path, goal
+        self.clear = path[:, 3].copy()
         return PlanResult(path, "replanned", reason, info)
 
     def _committed(self, fp: GridFootprint, i: int, v: float) -> np.ndarray | None:
@@ -448,6 +474,7 @@ class Shell:
         self.core = PlannerCore(sc.planner, sc.robot, sc.seed)
         self.estimate = f"estimate/{ctx.args.drive_with}"
         self.drive = DriveInputs(sc, self.estimate)
+        self._sent: tuple = (None, [])  # the plan last sent and its PoseStamped list
         ctx.stats.update(planning_time_s=[], plan_checks=[], replan_reasons={}, failures=0,
                          planner=sc.planner.planner, motion_model=sc.planner.motion_model)
 
@@ -455,14 +482,12 @@ class Shell:
         import time
 
         from common import messages
-        from common.clock import tick_to_ns
         from common.errors import MessageRejected
 
         def current_plan():
             # the plan is due every planner tick (the controller waits for it), even when there is
             # nothing to plan with: a process that joined mid-run has no costmap from before it
-            path = self.core.path if self.core.path is not None else np.zeros((0, 4))
-            return [("plan", messages.path_with_z(tick_to_ns(tick), path))]
+            return [("plan", self._message(tick, self.core.path))]
 
         if "costmap" not in inputs:
             return current_plan()
@@ -490,8 +515,20 @@ class Shell:
                 xyz = np.column_stack((result.path[:, :2], np.full(len(result.path), 0.02)))
                 self.ctx.rerun.path("world/plan", xyz)
                 self.ctx.rerun.scalars("metrics/plan_min_clearance_m", [float(result.path[:, 3].min())])
-        path = result.path if result.path is not None else np.zeros((0, 4))
-        return [("plan", messages.path_with_z(tick_to_ns(tick), path))]
+        return [("plan", self._message(tick, result.path))]
+
+    def _message(self, tick: int, path: np.ndarray | None):
+        """The Path of the current plan at `tick`: its poses are stamped with the tick the plan was
+        made and built once, so a plan sent again differs only in the Path's own stamp (and the
+        controller does not decode it again)."""
+        from common import messages
+        from common.clock import tick_to_ns
+
+        if path is None:
+            return messages.path_with_z(tick_to_ns(tick), np.zeros((0, 4)))
+        if path is not self._sent[0]:
+            self._sent = (path, messages.path_poses(tick_to_ns(tick), path))
+        return messages.path_with_z(tick_to_ns(tick), path, poses=self._sent[1])
 
 
 def main(argv=None) -> int:

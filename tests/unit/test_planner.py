@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from common.footprint import (GridFootprint, cover_overhang_m, distance_field, footprint_clearance_to_boxes,
-                              rectangle_corners)
+from common.footprint import (GridFootprint, clearances_to_cells, cover_overhang_m, distance_field,
+                              footprint_clearance_to_boxes, rectangle_corners)
 from common.grid import LETHAL, GridSpec
 from common.scenario import PlannerParams, RobotParams
 from processes.planner import PlannerCore, plan_path
@@ -152,6 +152,47 @@ def test_a_plan_that_becomes_blocked_is_replaced_by_one_around_the_obstacle():
     assert (result.status, result.reason) == ("replanned", "plan blocked")
     assert result.path[:, 3].min() >= core.params.clearance_m - 1e-9
     assert footprint(cost, grid).clearances(result.path[:, :3]).min() >= core.params.clearance_m - 1e-9
+
+
+def test_clearance_to_new_cells_updates_a_plan_exactly_as_a_fresh_field_would():
+    rng = np.random.default_rng(3)
+    cost, grid = empty_grid()
+    poses = np.column_stack((rng.uniform(0.5, 7.5, 300), rng.uniform(0.5, 5.5, 300), rng.uniform(-3, 3, 300)))
+    poses[:5, :2] = (-1.0, 3.0)  # the cover leaves the grid: -1, as on the field
+    old = footprint(cost, grid).clearances(poses)
+    grown = cost.copy()
+    for _ in range(5):
+        fill(grown, grid, *sorted(rng.uniform(0.5, 7.5, 2)), *sorted(rng.uniform(0.5, 5.5, 2)))
+    rows, cols = np.nonzero((grown == LETHAL) & (cost != LETHAL))
+    near = clearances_to_cells(poses, np.column_stack((cols, rows)), grid, ROBOT.length_m, ROBOT.width_m)
+    assert np.allclose(np.minimum(old, near), footprint(grown, grid).clearances(poses))
+    assert np.all(np.minimum(old, near)[:5] == -1.0)
+    assert np.all(clearances_to_cells(poses, np.zeros((0, 2)), grid, ROBOT.length_m, ROBOT.width_m) == np.inf)
+
+
+def test_the_plan_check_needs_no_distance_field_until_the_plan_is_blocked():
+    cost, grid = empty_grid()
+    core = PlannerCore(PlannerParams(), ROBOT, seed=1)
+    start, goal = (1.5, 3.0, 0.0), (6.5, 3.0, 0.0)
+    old = core.update(cost, grid, start, goal).path
+    fields = core.fields
+    # a box away from the plan: kept, and checked without a whole-map field
+    fill(cost, grid, 1.0, 1.4, 0.4, 0.8)
+    assert core.update(cost, grid, start, goal).status == "ok"
+    assert core.fields == fields
+    assert np.allclose(core.clear, footprint(cost, grid).clearances(old[:, :3]))
+    # cells that clear leave the kept clearances a lower bound; a box on the plan blocks it
+    cleared = cost.copy()
+    fill(cleared, grid, 1.0, 1.4, 0.4, 0.8)
+    cleared[(cleared == LETHAL)] = 0
+    cleared[0, :] = cleared[-1, :] = cleared[:, 0] = cleared[:, -1] = LETHAL
+    assert core.update(cleared, grid, start, goal).status == "ok"
+    assert np.all(core.clear <= footprint(cleared, grid).clearances(old[:, :3]) + 1e-12)
+    mid = old[len(old) // 2]
+    fill(cleared, grid, mid[0] - 0.2, mid[0] + 0.2, mid[1] - 0.2, mid[1] + 0.2)
+    result = core.update(cleared, grid, start, goal)
+    assert (result.status, result.reason) == ("replanned", "plan blocked")
+    assert core.fields == fields + 1
 
 
 def test_leaving_the_plan_or_a_new_goal_triggers_a_replan():
