@@ -45,6 +45,9 @@ SCAN_PERIOD = 6  # 10 Hz
 # ~50 us and more under load, and every tick's values are in the MCAP and the summary anyway.
 LIVE_EVERY_TICKS = SCAN_PERIOD
 POSE_EVERY_TICKS = 2
+# The map and costmap images (whole-grid, ~1.5 ms each) go to Rerun at 2 Hz, with the scan drawn
+# over them; every map is in the mapper's MCAP.
+MAP_IMAGE_EVERY_TICKS = 5 * SCAN_PERIOD
 _TOPICS = [
     Topic("clock", "rosgraph_msgs/msg/Clock", "sim", 1),
     Topic("ground_truth/odom", "nav_msgs/msg/Odometry", "sim", 1),
@@ -111,8 +114,10 @@ def inputs_of(process: str, drive_with: str = "ekf", points: bool = False) -> li
         "mapper": [Input("clock"), Input("scan"), Input(estimate)] + ([Input("points")] if points else []),
         "planner": [Input("clock"), Input("costmap", lag=lag), Input("map_odom", lag=lag), Input(estimate),
                     Input("goal_pose", latched=True)],
-        # scan (and points): the controller's collision guard
-        "controller": [Input("clock"), Input(estimate), Input("plan", lag=lag), Input("map_odom", lag=lag),
+        # estimate of tick k-1: the controller acts on the estimate one tick (16.7 ms) old, so the
+        # estimator of tick k runs beside the controller and the sim instead of between them (the
+        # tick's critical path is sim -> controller -> sim). scan (and points): the collision guard.
+        "controller": [Input("clock"), Input(estimate, lag=1), Input("plan", lag=lag), Input("map_odom", lag=lag),
                        Input("goal_pose", latched=True), Input("scan")]
         + ([Input("points")] if points else []),
     }

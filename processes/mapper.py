@@ -10,7 +10,8 @@ in the tiles around cells that changed, so a scan costs what its beams cost, not
 Each scan is fitted to the map before it is inserted; map_odom (TransformStamped map <- odom) is
 the correction that takes the estimate to the fitted pose, which the planner and controller drive
 by (common/localization.py), so the estimate's drift over a long route does not steer the robot.
-Rerun: map/occupancy and map/costmap images with the scan's hits over them.
+Rerun: map/occupancy and map/costmap images with the scan's hits over them, at 2 Hz (whole-grid images
+cost ~1.5 ms each; every map and costmap is in the MCAP).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from scipy.ndimage import distance_transform_edt
 from common.geometry import compose, invert, transform_points
 from common.grid import FREE, INSCRIBED, LETHAL, MAX_DECAY, OCCUPIED, UNKNOWN, GridSpec
 from common.scenario import MapperParams
+from common.topics import MAP_IMAGE_EVERY_TICKS
 
 
 # ---- core ---------------------------------------------------------------------------------------
@@ -135,6 +137,9 @@ class MapperCore:
         self.params, self.grid, self.inscribed_m = params, grid, inscribed_m
         self.threshold = log_odds(params.occupied_threshold)
         self.log_odds = np.zeros(grid.shape, dtype=np.float32)
+        # the matcher's occupied evidence: log-odds saturated at the occupied threshold, in [0, 1],
+        # kept up to date at the cells each scan touches
+        self.evidence = np.zeros(grid.shape, dtype=np.float32)
         self.observed = np.zeros(grid.shape, dtype=bool)
         self.band_m = band_m
         levels = 0 if band_m is None else max(1, math.ceil((band_m[1] - band_m[0]) / params.voxel_height_m))
@@ -203,6 +208,8 @@ class MapperCore:
         L = self.log_odds.reshape(-1)
         L[free] = np.maximum(L[free] + p.l_miss, p.l_min)
         L[hits] = np.minimum(L[hits] + p.l_hit, p.l_max)
+        touched = np.concatenate((free, hits))
+        self.evidence.reshape(-1)[touched] = np.clip(L[touched] * (1.0 / self.threshold), 0.0, 1.0)
         obs = self.observed.reshape(-1)
         obs[free] = True
         obs[hits] = True
@@ -298,14 +305,9 @@ class MapperCore:
         c0, r0 = np.floor(cx).astype(np.int64), np.floor(cy).astype(np.int64)
         fx, fy = cx - c0, cy - r0
         c0, r0 = np.clip(c0, 0, g.width - 2), np.clip(r0, 0, g.height - 2)
-        L = self.log_odds
-        inv = 1.0 / self.threshold
-
-        def ev(r, c):
-            return np.clip(L[r, c] * inv, 0.0, 1.0)
-
-        return (ev(r0, c0) * (1 - fx) * (1 - fy) + ev(r0, c0 + 1) * fx * (1 - fy)
-                + ev(r0 + 1, c0) * (1 - fx) * fy + ev(r0 + 1, c0 + 1) * fx * fy)
+        E = self.evidence
+        return (E[r0, c0] * (1 - fx) * (1 - fy) + E[r0, c0 + 1] * fx * (1 - fy)
+                + E[r0 + 1, c0] * (1 - fx) * fy + E[r0 + 1, c0 + 1] * fx * fy)
 
     # -- 3D --
     def update_points(self, world_from_base: tuple[float, float, float], points_base: np.ndarray,
@@ -398,9 +400,14 @@ class MapperCore:
             for dc in (-reach, 0, reach):
                 rr, cc = np.clip(rows + dr, 0, g.height - 1), np.clip(cols + dc, 0, g.width - 1)
                 tiles.update(zip((rr // T).tolist(), (cc // T).tolist()))
-        for tr, tc in tiles:
-            r0, c0 = tr * T, tc * T
-            r1, c1 = min(r0 + T, g.height), min(c0 + T, g.width)
+        trs, tcs = [t[0] for t in tiles], [t[1] for t in tiles]
+        box = (max(trs) - min(trs) + 1) * (max(tcs) - min(tcs) + 1)
+        # one transform over the tiles' bounding box when they fill at least half of it (a scan's
+        # flips are usually a cluster): the halo is then paid once, not per tile
+        blocks = ([(min(trs) * T, min(tcs) * T, min((max(trs) + 1) * T, g.height), min((max(tcs) + 1) * T, g.width))]
+                  if box <= 2 * len(tiles) else
+                  [(tr * T, tc * T, min(tr * T + T, g.height), min(tc * T + T, g.width)) for tr, tc in tiles])
+        for r0, c0, r1, c1 in blocks:
             sr0, sc0 = max(r0 - reach, 0), max(c0 - reach, 0)
             sr1, sc1 = min(r1 + reach, g.height), min(c1 + reach, g.width)
             src = self.lethal[sr0:sr1, sc0:sc1]
@@ -540,18 +547,22 @@ class Shell:
                 self.ctx.drops.drop("points", str(exc))
         ns = tick_to_ns(tick)
         occ, cost = self.core.occupancy(), self.core.costmap()
+        if tick % MAP_IMAGE_EVERY_TICKS == 0:
+            self._log(occ, cost, world_from_lidar, angles, ranges, float(scan.range_max))
+        origin = self.grid.origin_xy
+        return [("map", messages.occupancy_grid(ns, self.grid.resolution_m, origin, occ)),
+                ("costmap", messages.occupancy_grid(ns, self.grid.resolution_m, origin, cost)),
+                ("map_odom", messages.transform_stamped(ns, *self.core.map_from_odom))]
+
+    def _log(self, occ, cost, world_from_lidar, angles, ranges, range_max) -> None:
         self.ctx.rerun.image("map/occupancy", grid_image(occ))
         self.ctx.rerun.image("map/costmap", grid_image(cost))
-        hit = np.isfinite(ranges) & (ranges < scan.range_max)
+        hit = np.isfinite(ranges) & (ranges < range_max)
         ends = transform_points(world_from_lidar, np.column_stack((ranges[hit] * np.cos(angles[hit]),
                                                                    ranges[hit] * np.sin(angles[hit]))))
         px = image_pixels(self.grid, ends)
         self.ctx.rerun.points2d("map/occupancy/scan", px, radii=1.0, colors=(255, 40, 40))
         self.ctx.rerun.points2d("map/costmap/scan", px, radii=1.0, colors=(255, 40, 40))
-        origin = self.grid.origin_xy
-        return [("map", messages.occupancy_grid(ns, self.grid.resolution_m, origin, occ)),
-                ("costmap", messages.occupancy_grid(ns, self.grid.resolution_m, origin, cost)),
-                ("map_odom", messages.transform_stamped(ns, *self.core.map_from_odom))]
 
 
 def main(argv=None) -> int:
