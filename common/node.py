@@ -1,7 +1,7 @@
 """The thin shell every process shares: flags, the bus, the tick inbox, the recording outbox, signals.
 
 A process supplies a `Shell` (build it from the context, `on_tick(tick, inputs)` returns the
-messages to publish); `run_process` does the rest:
+messages to publish, or yields them: each goes out as it is yielded); `run_process` does the rest:
 - callbacks decode and enqueue only; garbage is counted, logged (rate-limited) and dropped;
 - the main thread handles ticks in order, each once it holds every input the schedule says is due
   (lockstep), or on each clock with the newest inputs (realtime);
@@ -326,17 +326,28 @@ class Outbox:
         self.bus, self.mcap = bus, mcap
         self._pubs = {n: bus.publisher(n) for n in topic_names}
         self._last: list[tuple[object, bytes]] = []
+        self._unrecorded: list[tuple[str, str, bytes, int]] = []
         self.published = 0
 
-    def publish(self, topic_name: str, msg, ns: int) -> bytes:
+    def publish(self, topic_name: str, msg, ns: int, defer: bool = False) -> bytes:
+        """Encode, put, and record the bytes; `defer`: record them at the next record() instead,
+        so that a tick's messages are all out before its MCAP writes (which nobody waits for)."""
         msgtype = TOPICS[topic_name].msgtype
         raw = encode(msg, msgtype)
         pub = self._pubs[topic_name]
         pub.put(raw)
         self._last.append((pub, raw))
-        self.mcap.write("/" + self.bus.key(topic_name), msgtype, raw, ns)
+        self._unrecorded.append(("/" + self.bus.key(topic_name), msgtype, raw, ns))
         self.published += 1
+        if not defer:
+            self.record()
         return raw
+
+    def record(self) -> None:
+        """Write what was published since the last record() into the MCAP, in publishing order."""
+        for channel, msgtype, raw, ns in self._unrecorded:
+            self.mcap.write(channel, msgtype, raw, ns)
+        self._unrecorded.clear()
 
     def new_tick(self) -> None:
         self._last = []
@@ -506,7 +517,8 @@ def _loop(name, ctx, shell, inbox, outbox, stop) -> None:
         ctx.rerun.set_tick(tick)
         outbox.new_tick()
         for topic_name, msg in shell.on_tick(tick, inputs):
-            outbox.publish(topic_name, msg, ns)
+            outbox.publish(topic_name, msg, ns, defer=True)
+        outbox.record()
         tick += 1
     ctx.stats["resent"] = resent
 

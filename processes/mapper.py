@@ -17,6 +17,7 @@ cost ~1.5 ms each; every map and costmap is in the MCAP).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import distance_transform_edt
@@ -118,6 +119,18 @@ def log_odds(p: float) -> float:
     return math.log(p / (1 - p))
 
 
+@dataclass
+class Sweep:
+    """A 2D scan ready to insert: its fitted pose in the map and, per usable beam, angle [rad],
+    range to insert to [m], whether it returned, and where along it the surface is (t in [0, 1])."""
+
+    pose: tuple[float, float, float]
+    angles: np.ndarray
+    ranges: np.ndarray
+    hit: np.ndarray
+    surface_t: np.ndarray
+
+
 class MapperCore:
     """Log-odds occupancy from the 2D LiDAR, a voxel layer from the 3D LiDAR, and the costmap.
 
@@ -172,6 +185,15 @@ class MapperCore:
         between two beams with returns is taken for a dropout and clears only to the nearer of
         their ranges.
         """
+        sweep = self.fit(world_from_lidar, angles, ranges, range_max_m)
+        self.insert(sweep)
+        return sweep.pose
+
+    def fit(self, world_from_lidar: tuple[float, float, float], angles: np.ndarray,
+            ranges: np.ndarray, range_max_m: float) -> Sweep:
+        """update's first half: the scan's beams and its pose in the map (scan-to-map matched,
+        map_from_odom updated). `insert` then writes it into the map: a shell can send map_odom
+        in between, before the longer insertion and costmap work."""
         p = self.params
         ranges = np.asarray(ranges, dtype=float)
         ok = ~np.isnan(ranges)
@@ -185,14 +207,19 @@ class MapperCore:
         r = np.where(hit, ranges + p.hit_offset_m, clear_to)[ok]
         world_from_lidar = self._matched(world_from_lidar, np.asarray(angles)[ok][hit[ok]], r[hit[ok]])
         surface_t = np.where(hit, ranges, clear_to)[ok] / np.maximum(r, 1e-9)
-        a = np.asarray(angles)[ok]
+        return Sweep(world_from_lidar, np.asarray(angles)[ok], r, hit[ok], surface_t)
+
+    def insert(self, sweep: Sweep) -> None:
+        """update's second half: free space and hits of a fitted sweep into the map and costmap."""
+        p = self.params
+        world_from_lidar, a, r, hit, surface_t = sweep.pose, sweep.angles, sweep.ranges, sweep.hit, sweep.surface_t
         ends_base = np.column_stack((r * np.cos(a), r * np.sin(a)))
         ends = self.grid.to_cell_float(transform_points(world_from_lidar, ends_base))
         origin = self.grid.to_cell_float(np.array(world_from_lidar[:2]))
         beam, cols, rows, last, t = beam_walk(origin, ends)
         inside = self.grid.inside(cols, rows)
         flat = rows * self.grid.width + cols
-        returned = hit[ok][beam]
+        returned = hit[beam]
         # A beam with no return that crosses a cell the map holds as occupied was most likely a
         # dropout too: it clears only up to that cell, so dropouts do not eat holes through known
         # walls. Beams with a return clear all the way to it.
@@ -215,7 +242,6 @@ class MapperCore:
         obs[hits] = True
         self.updates += 1
         self._refresh(np.concatenate((free, hits)))
-        return world_from_lidar
 
     @staticmethod
     def _split(hits: np.ndarray, passed: np.ndarray, scratch: np.ndarray):
@@ -534,25 +560,29 @@ class Shell:
             x, y, yaw = messages.odometry_state(inputs[self.estimate])[:3]
         except MessageRejected as exc:
             self.ctx.drops.drop(self.estimate, str(exc))
-            return []
+            return
         ranges = np.asarray(scan.ranges, dtype=float)
         angles = scan.angle_min + scan.angle_increment * np.arange(len(ranges))
-        world_from_lidar = self.core.update(lidar_pose((x, y, yaw), sc.sensors.lidar2d.mount_xyz_m),
-                                            angles, ranges, float(scan.range_max))
+        sweep = self.core.fit(lidar_pose((x, y, yaw), sc.sensors.lidar2d.mount_xyz_m), angles, ranges,
+                              float(scan.range_max))
+        ns = tick_to_ns(tick)
+        # map_odom first: the controller waits for it 3 ticks on, the insertion below is the
+        # longer half of a scan's work
+        yield "map_odom", messages.transform_stamped(ns, *self.core.map_from_odom)
+        self.core.insert(sweep)
+        world_from_lidar = sweep.pose
         if inputs.get("points") is not None:
             try:
                 self.core.update_points((x, y, yaw), messages.point_cloud_xyz(inputs["points"]),
                                         sc.sensors.lidar3d.mount_xyz_m)
             except MessageRejected as exc:
                 self.ctx.drops.drop("points", str(exc))
-        ns = tick_to_ns(tick)
         occ, cost = self.core.occupancy(), self.core.costmap()
+        origin = self.grid.origin_xy
+        yield "costmap", messages.occupancy_grid(ns, self.grid.resolution_m, origin, cost)
+        yield "map", messages.occupancy_grid(ns, self.grid.resolution_m, origin, occ)
         if tick % MAP_IMAGE_EVERY_TICKS == 0:
             self._log(occ, cost, world_from_lidar, angles, ranges, float(scan.range_max))
-        origin = self.grid.origin_xy
-        return [("map", messages.occupancy_grid(ns, self.grid.resolution_m, origin, occ)),
-                ("costmap", messages.occupancy_grid(ns, self.grid.resolution_m, origin, cost)),
-                ("map_odom", messages.transform_stamped(ns, *self.core.map_from_odom))]
 
     def _log(self, occ, cost, world_from_lidar, angles, ranges, range_max) -> None:
         self.ctx.rerun.image("map/occupancy", grid_image(occ))

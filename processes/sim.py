@@ -334,27 +334,30 @@ def _log_tick(rerun, core: SimCore, frame: Frame) -> None:
 
 
 def publish_frame(outbox: Outbox, core: SimCore, frame: Frame) -> None:
-    """Sensors due at the frame's tick, then clock (the tick protocol's last word)."""
+    """Sensors due at the frame's tick, then clock (the tick protocol's last word), then ground
+    truth (no process waits for it: the supervisor watches it) and the MCAP writes: what the
+    processes wait for goes out first."""
     ns = tick_to_ns(frame.tick)
     noise, r = core.scenario.noise, core.scenario.robot
     outbox.new_tick()
-    outbox.publish("ground_truth/odom", messages.odometry(ns, *frame.ground_truth), ns)
     xy_var, yaw_var, v_var, w_var = odom_variances(noise, r, DT_S)
     outbox.publish("odom", messages.odometry(
         ns, *frame.odom, pose_cov=[xy_var, xy_var, 1e6, 1e6, 1e6, yaw_var],
-        twist_cov=[v_var, 1e6, 1e6, 1e6, 1e6, w_var]), ns)
+        twist_cov=[v_var, 1e6, 1e6, 1e6, 1e6, w_var]), ns, defer=True)
     outbox.publish("imu", messages.imu(ns, frame.gyro, frame.accel, noise.gyro_sigma_radps**2,
-                                       noise.accel_sigma_mps2**2), ns)
+                                       noise.accel_sigma_mps2**2), ns, defer=True)
     if frame.scan is not None:
         lidar = core.scenario.sensors.lidar2d
         outbox.publish("scan", messages.laser_scan(
             ns, core.scan_angles[0], core.scan_angles[1] - core.scan_angles[0], lidar.range_min_m,
-            lidar.range_max_m, frame.scan, scan_time=SCAN_PERIOD * DT_S), ns)
+            lidar.range_max_m, frame.scan, scan_time=SCAN_PERIOD * DT_S), ns, defer=True)
     if frame.points is not None:
-        outbox.publish("points", messages.point_cloud(ns, frame.points), ns)
+        outbox.publish("points", messages.point_cloud(ns, frame.points), ns, defer=True)
     if frame.image is not None:
-        outbox.publish("camera/image", _image(ns, frame.image), ns)
-    outbox.publish("clock", messages.clock(ns), ns)
+        outbox.publish("camera/image", _image(ns, frame.image), ns, defer=True)
+    outbox.publish("clock", messages.clock(ns), ns, defer=True)
+    outbox.publish("ground_truth/odom", messages.odometry(ns, *frame.ground_truth), ns, defer=True)
+    outbox.record()
 
 
 def _image(ns: int, rgb: np.ndarray):
