@@ -376,10 +376,13 @@ def _encode_frame(core, frame) -> list[tuple[str, bytes]]:
         def new_tick(self):
             pass
 
-        def publish(self, name, msg, ns):
+        def publish(self, name, msg, ns, defer=False):
             raw = encode(msg, TOPICS[name].msgtype)
             self.sent.append((name, raw))
             return raw
+
+        def record(self):
+            pass
 
     cap = Capture()
     publish_frame(cap, core, frame)

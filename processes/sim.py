@@ -95,7 +95,8 @@ class SimCore:
         m = self.model
         robot_bodies = [m.body(n).id for n in ("chassis", "wheel_left", "wheel_right")]
         self._chassis = m.body("chassis").id
-        self._is_robot_geom = np.isin(m.geom_bodyid, robot_bodies)
+        self._robot_geom = np.isin(m.geom_bodyid, robot_bodies).tolist()  # by geom id
+        self.odom_cov: tuple[np.ndarray, np.ndarray] | None = None  # the odometry's, for its messages
         self._floor = m.geom("floor").id
         self._enc = [m.sensor("encoder_left").adr[0], m.sensor("encoder_right").adr[0]]
         self._gyro = m.sensor("gyro").adr[0]
@@ -228,15 +229,20 @@ class SimCore:
         return new
 
     def _touching(self) -> set[str]:
-        """Names of the geoms (anything but the floor) the robot touches now."""
-        m, d = self.model, self.data
+        """Names of the geoms (anything but the floor) the robot touches now. Runs every substep:
+        the handful of contacts (wheels and casters on the floor, mostly) are read as one list
+        and looped over, ~4 us against ~15 for the same in numpy calls."""
+        d = self.data
         if not d.ncon:
             return set()
-        geoms = d.contact.geom[:d.ncon]  # (n, 2), vectorised: a Python loop costs ~80 us
-        ours = self._is_robot_geom[geoms]
-        mixed = ours[:, 0] != ours[:, 1]
-        other = np.where(ours[:, 0], geoms[:, 1], geoms[:, 0])[mixed]
-        return {m.geom(int(g)).name or f"geom{g}" for g in other if g != self._floor}
+        ours, floor = self._robot_geom, self._floor
+        out = set()
+        for a, b in d.contact.geom[:d.ncon].tolist():
+            if ours[a] != ours[b]:
+                other = b if ours[a] else a
+                if other != floor:
+                    out.add(self.model.geom(other).name or f"geom{other}")
+        return out
 
 
 # ---- shell --------------------------------------------------------------------------------------
@@ -340,10 +346,12 @@ def publish_frame(outbox: Outbox, core: SimCore, frame: Frame) -> None:
     ns = tick_to_ns(frame.tick)
     noise, r = core.scenario.noise, core.scenario.robot
     outbox.new_tick()
-    xy_var, yaw_var, v_var, w_var = odom_variances(noise, r, DT_S)
-    outbox.publish("odom", messages.odometry(
-        ns, *frame.odom, pose_cov=[xy_var, xy_var, 1e6, 1e6, 1e6, yaw_var],
-        twist_cov=[v_var, 1e6, 1e6, 1e6, 1e6, w_var]), ns, defer=True)
+    if core.odom_cov is None:  # constant: built once
+        xy_var, yaw_var, v_var, w_var = odom_variances(noise, r, DT_S)
+        core.odom_cov = (np.diag([xy_var, xy_var, 1e6, 1e6, 1e6, yaw_var]).ravel(),
+                         np.diag([v_var, 1e6, 1e6, 1e6, 1e6, w_var]).ravel())
+    outbox.publish("odom", messages.odometry(ns, *frame.odom, pose_cov=core.odom_cov[0],
+                                             twist_cov=core.odom_cov[1]), ns, defer=True)
     outbox.publish("imu", messages.imu(ns, frame.gyro, frame.accel, noise.gyro_sigma_radps**2,
                                        noise.accel_sigma_mps2**2), ns, defer=True)
     if frame.scan is not None:
