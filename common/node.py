@@ -173,6 +173,7 @@ class Inbox:
         self.next_tick = 0  # every tick below this one is handled
         self.last_handled = -1
         self._resend = False
+        self._want: tuple | None = None  # (tick, names, latched names) take() waits for
 
     def callback(self, topic_name: str):
         msgtype = TOPICS[topic_name].msgtype
@@ -220,7 +221,7 @@ class Inbox:
         with self._cv:
             if specs[0].latched:
                 self._latched[topic_name] = msg
-                self._cv.notify_all()
+                self._cv.notify_all()  # rare (goals); and take_latest waits on it too
                 return
             if self.realtime:
                 if tick >= self._latest.get(topic_name, (-1,))[0]:
@@ -230,10 +231,12 @@ class Inbox:
             if not TOPICS[topic_name].due(tick):
                 self.drops.drop(topic_name, f"stamp of tick {tick} is off its schedule")
                 return
+            joined = False
             if self.first_tick is None and topic_name == "clock":
                 # the first clock fixes where this process joins the run: 0 at a fresh start, the
                 # current tick after a restart (the sim re-sends the tick it is waiting on)
                 self.first_tick = self.next_tick = tick
+                joined = True
             base = self.next_tick if self.first_tick is not None else tick
             if tick > base + FUTURE_WINDOW_TICKS:
                 self.drops.drop(topic_name, f"stamp of tick {tick} is from the future (handling {base})")
@@ -252,7 +255,17 @@ class Inbox:
                 if runs_at(self.process, k):
                     # first valid message wins: a re-send is identical, a late forgery is ignored
                     self._held.setdefault((topic_name, k), msg)
-            self._cv.notify_all()
+            # the main thread is woken only when the tick it waits for is complete (or it waits to
+            # join): not once per input, each wake-up costs a GIL hand-over
+            if joined or self._complete(self._want):
+                self._cv.notify_all()
+
+    def _complete(self, want) -> bool:
+        """Every input of want = (tick, scheduled names, latched names) held (call with the lock)."""
+        if want is None:
+            return False
+        tick, needed, latched = want
+        return all((n, tick) in self._held for n in needed) and all(n in self._latched for n in latched)
 
     def wait_first_tick(self, timeout_s: float) -> int | None:
         with self._cv:
@@ -271,11 +284,9 @@ class Inbox:
         with self._cv:
             if self._waiting_since[0] != tick:
                 self._waiting_since = (tick, time.monotonic())
-
-            def complete() -> bool:
-                return all((n, tick) in self._held for n in needed) and all(n in self._latched for n in latched)
-
-            ready = self._cv.wait_for(complete, timeout_s)
+            want = self._want = (tick, needed, latched)
+            ready = self._cv.wait_for(lambda: self._complete(want), timeout_s)
+            self._want = None
             missing = []
             if not ready:
                 overtaken = self._newest_clock > tick
