@@ -389,6 +389,71 @@ def _encode_frame(core, frame) -> list[tuple[str, bytes]]:
     return cap.sent
 
 
+# ---- each process's own work, without the bus -----------------------------------------------------
+def process_work_ms(run: Path) -> dict:
+    """CPU ms per sim tick of each downstream process's own work on a recorded run, one process
+    at a time on this thread, no bus: the recorded inputs through the process's real inbox
+    callbacks (decode, checks, re-stamped repeats), its shell's on_tick (Rerun logging included)
+    and the encoding and MCAP writing of its outputs. Set against the pipeline's CPU per sim tick,
+    the rest is what running as six processes on a shared machine costs (zenoh, wake-ups, the
+    scheduler), not the robotics."""
+    import importlib
+    import logging
+
+    from common.node import Context, Inbox, RateLimitedLog, process_parser, scenario_from_flags
+    from common.recording import load_run, to_toml
+    from common.sinks import McapSink, RerunSink
+    from common.topics import inputs_of, runs_at
+
+    rec = load_run(run)
+    topics = {name: ticks for t in rec.by_process.values() for name, ticks in t.items()}
+    last = max(max(v) for v in topics.values())
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        (tmp / "scenario.toml").write_text(to_toml(json.loads((run / "scenario.json").read_text())))
+        for name in ("estimator", "mapper", "planner", "controller"):
+            args = process_parser(name, "bench").parse_args(["--scenario", str(tmp / "scenario.toml")])
+            log = logging.getLogger(f"bench.{name}")
+            log.setLevel(logging.ERROR)
+            sc = scenario_from_flags(args)
+            rerun, mcap = RerunSink(tmp / f"{name}.rrd", "bench"), McapSink(tmp / f"{name}.mcap")
+            ctx = Context(name, args, sc, None, rerun, log, RateLimitedLog(log))
+            shell = importlib.import_module(f"processes.{name}").Shell(ctx)
+            inputs = inputs_of(name, "ekf", points=sc.sensors.lidar3d is not None)
+            inbox = Inbox(name, inputs, False, ctx.drops)
+            feed = [(t, inbox.callback(t)) for t in {i.topic for i in inputs} if t != "clock"]
+            feed.append(("clock", inbox.callback("clock")))
+            t_in = t_tick = t_out = 0.0
+            for k in range(last + 1):
+                c0 = cpu_clock()
+                for topic_name, cb in feed:
+                    for raw in topics.get(topic_name, {}).get(k, ()):
+                        cb(raw)
+                c1 = cpu_clock()
+                t_in += c1 - c0
+                got = inbox.take(k, 0.0) if runs_at(name, k) else None
+                if got is None:
+                    continue
+                c1 = cpu_clock()
+                rerun.set_tick(k)
+                outputs = list(shell.on_tick(k, got))
+                c2 = cpu_clock()
+                for topic_name, msg in outputs:
+                    mcap.write(topic_name, TOPICS[topic_name].msgtype, encode(msg, TOPICS[topic_name].msgtype),
+                               tick_to_ns(k))
+                c3 = cpu_clock()
+                t_tick += c2 - c1
+                t_out += c3 - c2
+            mcap.close()
+            rerun.close()
+            n = last + 1
+            out[name] = {"inputs_ms": 1e3 * t_in / n, "on_tick_ms": 1e3 * t_tick / n, "outputs_ms": 1e3 * t_out / n,
+                         "total_ms": 1e3 * (t_in + t_tick + t_out) / n}
+    out["ticks"] = last + 1
+    return out
+
+
 # ---- two processes on loopback: hop latency and the sim-alone ceiling -----------------------------
 def _bus_open_retry(connect, timeout_s: float = 30.0, namespace: str = "carter"):
     from common.bus import Bus
@@ -722,8 +787,10 @@ class TickObserver:
 
 
 def run_pipeline(workdir: Path, record: bool, extra: list[str] = (), py_spy: str | None = None,
-                 profile_s: float = 0.0, realtime: bool = False, keep_profiles: Path | None = None) -> dict:
-    """One `zenav run` on default with a bench observer on its bus and a /proc sampler."""
+                 profile_s: float = 0.0, realtime: bool = False, keep_profiles: Path | None = None,
+                 on_recording=None) -> dict:
+    """One `zenav run` on default with a bench observer on its bus and a /proc sampler;
+    on_recording(run folder) is called before the folder is removed."""
     from processes.supervisor import free_port
 
     out = Path(tempfile.mkdtemp(prefix="run-", dir=workdir))
@@ -797,6 +864,8 @@ def run_pipeline(workdir: Path, record: bool, extra: list[str] = (), py_spy: str
             if keep_profiles is not None:
                 keep_profiles.mkdir(parents=True, exist_ok=True)
                 shutil.copy(f, keep_profiles / f.name)
+    if on_recording is not None and summary:
+        res["work"] = _safe(lambda: on_recording(out))
     shutil.rmtree(out, ignore_errors=True)
     return res
 
@@ -940,6 +1009,29 @@ def pipeline_block(runs: list[dict]) -> dict:
     return out
 
 
+def _work_block(res: dict) -> dict | None:
+    """The processes' own work per sim tick (process_work_ms on the first recorded run, the sim's
+    from its compute-only figures) against what the pipeline spent per sim tick in CPU."""
+    runs = get(res, "pipeline", "record", "runs") or []
+    work = runs[0].get("work") if runs else None
+    if not isinstance(work, dict) or "error" in work:
+        return work
+    sim_us = get(res, "sim_alone", "compute_only")
+    sim_ms = None
+    if isinstance(sim_us, dict) and "step_us" in sim_us:
+        sim_ms = sum(sim_us[k]["median"] for k in ("sense_us", "step_us", "messages_us")) / 1e3
+    per = {n: v["total_ms"] for n, v in work.items() if isinstance(v, dict)}
+    if sim_ms is not None:
+        per["sim"] = sim_ms
+    cpu = get(res, "pipeline", "record", "cpu_s_per_sim_s_all", "median")
+    spent = cpu * 1e3 / CLOCK_HZ if cpu else None
+    total = sum(per.values())
+    return {"by_process_ms_per_tick": per, "work_ms_per_tick": total, "pipeline_cpu_ms_per_tick": spent,
+            "work_share_of_cpu": total / spent if spent else None,
+            "rtf_bound_work_only": os.cpu_count() * 1e3 * DT_S / total if total else None,
+            "detail": work}
+
+
 def _safe(fn) -> dict:
     """A measurement whose core API moved on records the error instead of ending the bench."""
     try:
@@ -990,8 +1082,10 @@ def run_bench(args) -> dict:
         runs = []
         for i in range(pipe_reps):
             step(f"pipeline {label} {i + 1}/{pipe_reps}")
-            runs.append(run_pipeline(work, record, extra))
+            hook = process_work_ms if record and i == 0 else None
+            runs.append(run_pipeline(work, record, extra, on_recording=hook))
         res["pipeline"][label] = pipeline_block(runs)
+    res["work"] = _work_block(res)
     rtf = res["pipeline"]["record"]["steady_rtf"]["median"]
     ceiling = get(res, "sim_alone", "bus_lockstep", "rtf", "median")
     res["pipeline"]["share_of_ceiling"] = rtf / ceiling if rtf and ceiling else None
@@ -1039,6 +1133,14 @@ def table(res: dict) -> str:
             threads = p["runs"][0]["processes"].get(n, {}).get("threads_cpu_s_per_sim_s") if p["runs"] else None
             if threads:
                 lines.append("               " + ", ".join(f"{g} {v:.3f}" for g, v in list(threads.items())[:4]))
+    w = res.get("work")
+    if isinstance(w, dict) and "by_process_ms_per_tick" in w:
+        lines.append("each process's own work, no bus (recorded default run; CPU ms per sim tick): "
+                     + ", ".join(f"{n} {v:.2f}" for n, v in w["by_process_ms_per_tick"].items())
+                     + f"; all {w['work_ms_per_tick']:.2f} ms of the pipeline's "
+                     + ("n/a" if w["pipeline_cpu_ms_per_tick"] is None else f"{w['pipeline_cpu_ms_per_tick']:.2f}")
+                     + " ms (the rest: zenoh, wake-ups, the scheduler); the work alone allows "
+                     + f"{w['rtf_bound_work_only']:.1f} x on {res['machine']['cores']} cores")
     share = res["pipeline"].get("share_of_ceiling")
     lines.append(f"sim alone over the bus (ceiling): {mm(get(res, 'sim_alone', 'bus_lockstep', 'rtf'), '.1f')} x "
                  f"({mm(get(res, 'sim_alone', 'bus_lockstep', 'tick_us'), '.0f')} us/tick); compute only "
@@ -1081,7 +1183,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("bench.json"), help="JSON output (default bench.json)")
     p.add_argument("--quick", action="store_true", help="fewer samples, one pipeline run each, no soak")
     p.add_argument("--repeats", type=int, default=3, help="repeats of the cheap measurements (default 3)")
-    p.add_argument("--pipeline-repeats", type=int, default=1, help="pipeline runs per mode (default 1)")
+    p.add_argument("--pipeline-repeats", type=int, default=3, help="pipeline runs per mode (default 3)")
     p.add_argument("--time-limit-s", type=float, default=20.0,
                    help="sim seconds each pipeline run lasts at most (default 20; --quick 10; 0: to the goal)")
     p.add_argument("--realtime-soak", type=float, default=0.0, metavar="SECONDS",
