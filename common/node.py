@@ -24,10 +24,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from common import messages
+from common import codec, messages
 from common.bus import HEALTH_PREFIX, Bus
 from common.clock import ns_to_tick, tick_to_ns
-from common import codec
 from common.codec import decode, encode
 from common.errors import CodecError, MessageRejected, ZenavError
 from common.scenario import Scenario, load
@@ -187,8 +186,9 @@ class Inbox:
             peeked = codec.peek_stamp_ns(raw)
             if peeked is not None and not self._wanted(topic_name, specs, ns_to_tick(peeked)):
                 return  # lockstep: a tick this process does not handle (mapper, planner: 5 in 6)
+            cacheable = repeats and peeked is not None and len(raw) > REPEAT_MIN_BYTES
             try:
-                if repeats and peeked is not None and len(raw) > REPEAT_MIN_BYTES and raw[12:] == last[0]:
+                if cacheable and raw[12:] == last[0]:
                     msg = messages.restamped(last[1], peeked)
                 else:
                     msg = decode(raw, msgtype)
@@ -196,7 +196,7 @@ class Inbox:
                     if bad:
                         self.drops.drop(topic_name, f"non-finite {bad}")
                         return
-                    if repeats and peeked is not None and len(raw) > REPEAT_MIN_BYTES:
+                    if cacheable:
                         last[0], last[1] = raw[12:], msg
                 tick = ns_to_tick(messages.stamp_ns(msg))
             except (CodecError, MessageRejected, AttributeError, TypeError) as exc:

@@ -838,6 +838,9 @@ def run_pipeline(workdir: Path, record: bool, extra: list[str] = (), py_spy: str
            "startup_s": fig["t_first"] - t_start if "t_first" in fig else None,
            # the sim's own measure (clock k sent -> cmd_vel k held, its perf_counter), recorded runs only
            "sim_tick_latency_ms": get(summary, "process_stats", "sim", "tick_latency_ms"),
+           # realtime: the sim's own measure of how far behind schedule its clocks went out
+           "sim_behind_schedule_ms": get(summary, "process_stats", "sim", "behind_schedule_ms"),
+           "sim_late_ticks": get(summary, "process_stats", "sim", "late_ticks"),
            **{k: v for k, v in fig.items() if not k.startswith("t_")}}
     if sup.returncode not in (0, 1) or "t_first" not in fig:
         res["log_tail"] = log[-2000:]
@@ -983,8 +986,12 @@ def targets(res: dict) -> list[dict]:
         TARGET_MAP_GROWTH, False)
     if "realtime_soak" in res:
         soak = res["realtime_soak"]
-        add("realtime: late or missing ticks over the soak",
-            float(soak.get("late_ticks", 0) + soak.get("missing_ticks", 0)), 0, False)
+        # late by the sim's own clock (the observer, a Python process beside six others, hears
+        # some clocks late itself: 5 late by it and none by the sim in a 120 s soak); missing by the
+        # observer (a tick never heard)
+        late = soak.get("sim_late_ticks")
+        add("realtime: late (by the sim's clock) or missing ticks over the soak",
+            float((late if late is not None else soak.get("late_ticks", 0)) + soak.get("missing_ticks", 0)), 0, False)
     return out
 
 
@@ -1133,6 +1140,13 @@ def table(res: dict) -> str:
             threads = p["runs"][0]["processes"].get(n, {}).get("threads_cpu_s_per_sim_s") if p["runs"] else None
             if threads:
                 lines.append("               " + ", ".join(f"{g} {v:.3f}" for g, v in list(threads.items())[:4]))
+    soak = res.get("realtime_soak")
+    if isinstance(soak, dict) and "ticks" in soak:
+        b, ob = soak.get("sim_behind_schedule_ms") or {}, soak.get("behind_schedule_ms") or {}
+        lines.append(f"realtime soak: {soak['ticks']} ticks, {soak.get('missing_ticks')} missing; by the sim's clock "
+                     f"{soak.get('sim_late_ticks')} late, behind schedule p50 {b.get('p50', math.nan):.1f} / p99 "
+                     f"{b.get('p99', math.nan):.1f} / max {b.get('max', math.nan):.1f} ms; as the observer heard them "
+                     f"{soak.get('late_ticks')} late (max {ob.get('max', math.nan):.1f} ms)")
     w = res.get("work")
     if isinstance(w, dict) and "by_process_ms_per_tick" in w:
         lines.append("each process's own work, no bus (recorded default run; CPU ms per sim tick): "

@@ -1,9 +1,10 @@
 """sim: MuJoCo physics of the robot in its warehouse; owns time.
 
 Subscribes: cmd_vel (TwistStamped, 60 Hz), goal_pose (for display).
-Publishes, at tick k (t_k = k/60 s): ground_truth/odom, odom, imu every tick; scan every 6th tick,
-with points (3D LiDAR, PointCloud2 in base_link) and camera/image (rgb8) on the same ticks when the
-scenario fits them; then clock. events on every new contact of the robot with anything but the
+Publishes, at tick k (t_k = k/60 s): odom, imu every tick; scan every 6th tick, with points (3D
+LiDAR, PointCloud2 in base_link) and camera/image (rgb8) on the same ticks when the scenario fits
+them; then clock; then ground_truth/odom (no process waits for it, so it does not delay the clock);
+the tick's MCAP writes come after all of them. events on every new contact of the robot with anything but the
 floor (one per touch: a geom let go for 0.5 s and touched again is a new one), and on timeout.
 Lockstep: steps to k+1 only once it holds cmd_vel stamped t_k (re-sending tick k's messages when it
 waits long, so a lost message never hangs the run). Realtime: paces to the wall clock and applies
@@ -418,14 +419,20 @@ def _run(ctx: Context, mcap, stop: threading.Event) -> int:
         ctx.log.warning("camera fitted but no offscreen GL here (%s; MUJOCO_GL=egl or osmesa "
                         "may work): no camera/image this run", core.camera_error)
     limit_ticks = int(round(sc.time_limit_s * CLOCK_HZ))
-    wall0 = time.monotonic()
+    wall0 = None
     stale = 0
     latencies: list[float] = []
+    behind: list[float] = []  # realtime: [s] each clock went out after its slot on the schedule
     while not stop.is_set() and core.tick <= limit_ticks:
         k = core.tick
         frame = core.sense(with_scan=TOPICS["scan"].due(k))
         publish_frame(outbox, core, frame)
         clock_sent = time.perf_counter()
+        if wall0 is None:
+            # the schedule starts when the first clock is out (its first puts take ~20 ms)
+            wall0 = time.monotonic() - k * DT_S
+        elif ctx.args.realtime:
+            behind.append(time.monotonic() - (wall0 + k * DT_S))
         ctx.rerun.set_tick(k)
         _log_tick(ctx.rerun, core, frame)
         cmd = _command_for(ctx, commands, outbox, k, wall0, stop)
@@ -447,6 +454,13 @@ def _run(ctx: Context, mcap, stop: threading.Event) -> int:
         ctx.stats["tick_latency_ms"] = dict(zip(("p50", "p90", "p99", "max"),
                                                 np.percentile(lat_ms, [50, 90, 99, 100]).round(3).tolist()))
         ctx.stats["loop_wall_s"] = round(time.monotonic() - wall0, 3)
+    if behind:
+        # realtime: how far behind the 60 Hz schedule each clock went out, by the sim's own clock
+        # (a bystander on the bus adds its own delays); late = more than one period behind
+        b_ms = np.maximum(np.array(behind), 0.0) * 1e3
+        ctx.stats["behind_schedule_ms"] = dict(zip(("p50", "p99", "max"),
+                                                   np.percentile(b_ms, [50, 99, 100]).round(3).tolist()))
+        ctx.stats["late_ticks"] = int((b_ms > DT_S * 1e3).sum())
     ctx.stats.update(ticks=core.tick, stale_commands=stale, collisions=core.collisions)
     write_stats(ctx, outbox.published)
     return 0
