@@ -114,10 +114,8 @@ def inputs_of(process: str, drive_with: str = "ekf", points: bool = False) -> li
         "mapper": [Input("clock"), Input("scan"), Input(estimate)] + ([Input("points")] if points else []),
         "planner": [Input("clock"), Input("costmap", lag=lag), Input("map_odom", lag=lag), Input(estimate),
                     Input("goal_pose", latched=True)],
-        # estimate of tick k-1: the controller acts on the estimate one tick (16.7 ms) old, so the
-        # estimator of tick k runs beside the controller and the sim instead of between them (the
-        # tick's critical path is sim -> controller -> sim). scan (and points): the collision guard.
-        "controller": [Input("clock"), Input(estimate, lag=1), Input("plan", lag=lag), Input("map_odom", lag=lag),
+        # scan (and points): the controller's collision guard
+        "controller": [Input("clock"), Input(estimate), Input("plan", lag=lag), Input("map_odom", lag=lag),
                        Input("goal_pose", latched=True), Input("scan")]
         + ([Input("points")] if points else []),
     }

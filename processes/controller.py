@@ -315,9 +315,7 @@ class Shell:
 
         ns = tick_to_ns(tick)
         try:
-            # no estimate at tick 0 (the one of tick -1 does not exist) nor on the first tick
-            # after a restart: the robot brakes (it stands still then)
-            pose, goal = self.drive.update(tick, inputs) if self.estimate in inputs else (None, None)
+            pose, goal = self.drive.update(tick, inputs)
             msg = inputs.get("plan")
             if msg is not None and msg.poses is not self._plan_poses:
                 # a plan sent again arrives re-stamped with the very same poses (node.Inbox)

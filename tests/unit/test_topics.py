@@ -84,7 +84,7 @@ def test_inputs_of_each_process():
     assert names("planner", "dead_reckoning") == [
         ("clock", 0, False), ("costmap", PIPELINE_LAG, False), ("map_odom", PIPELINE_LAG, False),
         ("estimate/dead_reckoning", 0, False), ("goal_pose", 0, True)]
-    assert names("controller") == [("clock", 0, False), ("estimate/ekf", 1, False),
+    assert names("controller") == [("clock", 0, False), ("estimate/ekf", 0, False),
                                    ("plan", PIPELINE_LAG, False), ("map_odom", PIPELINE_LAG, False),
                                    ("goal_pose", 0, True),
                                    ("scan", 0, False)]  # scan: the collision guard
@@ -128,7 +128,6 @@ def test_controller_waits_for_the_plan_only_pipeline_lag_ticks_after_each_plan()
     plan_ticks = [k for k in TICKS if "plan" in due_inputs(inputs, k)]
     assert plan_ticks == [k + PIPELINE_LAG for k in TICKS
                           if topic("plan").due(k) and k + PIPELINE_LAG <= TICKS[-1]]
-    assert due_inputs(inputs, 0) == ["clock", "scan"]  # the estimate of tick k-1: none at tick 0
     assert due_inputs(inputs, 1) == ["clock", "estimate/ekf"]
     assert due_inputs(inputs, SCAN_PERIOD) == ["clock", "estimate/ekf", "plan", "scan"]
     # the map correction of the same costmap tick the planner used, on the planner's ticks
