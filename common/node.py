@@ -37,7 +37,8 @@ from common.topics import (DEFAULT_NAMESPACE, ESTIMATE_MODES, PROCESSES, SUPERVI
 READY_PREFIX = "ready"
 FUTURE_WINDOW_TICKS = 600  # a stamp this far ahead of the tick being handled is bogus
 GIVE_UP_AFTER_S = 5.0  # [s] wall: an overtaken tick is handled without what is still missing
-REPEAT_MIN_BYTES = 256  # a payload this long that repeats the previous one but for its stamp is not decoded again
+# a payload longer than this that repeats the previous one but for its stamp is not decoded again
+REPEAT_MIN_BYTES = 256
 
 
 def run_and_exit(main) -> None:

@@ -3,9 +3,10 @@
 Subscribes: cmd_vel (TwistStamped, 60 Hz), goal_pose (for display).
 Publishes, at tick k (t_k = k/60 s): odom, imu every tick; scan every 6th tick, with points (3D
 LiDAR, PointCloud2 in base_link) and camera/image (rgb8) on the same ticks when the scenario fits
-them; then clock; then ground_truth/odom (no process waits for it, so it does not delay the clock);
-the tick's MCAP writes come after all of them. events on every new contact of the robot with anything but the
-floor (one per touch: a geom let go for 0.5 s and touched again is a new one), and on timeout.
+them; then clock; then ground_truth/odom (no process waits for it, so it does not delay the
+clock); the tick's MCAP writes come after all of them. events on every new contact of the robot
+with anything but the floor (one per touch: a geom let go for 0.5 s and touched again is a new
+one), and on timeout.
 Lockstep: steps to k+1 only once it holds cmd_vel stamped t_k (re-sending tick k's messages when it
 waits long, so a lost message never hangs the run). Realtime: paces to the wall clock and applies
 the newest cmd_vel; a stale one (> robot.cmd_timeout_s) makes the watchdog brake within the limits.
