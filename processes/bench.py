@@ -20,7 +20,11 @@ Measures, each on this machine, and prints a table and writes JSON (default benc
 - per-operation costs of the pure cores, in CPU time of the calling thread (robust to a loaded
   machine): EKF step, controller step, mapper update vs map size and beam count, occupancy +
   costmap, inflation, OMPL solve on `default`. (mapper_update_cost, the mapper's own, times wall.)
-Cheap figures are repeated (--repeats) and reported as min/median/max over repeats. With --profile,
+- each process's own work (`work`): the first recorded pipeline run's inputs fed to each downstream
+  process's shell through its real inbox callbacks, one process at a time, no bus (process_work_ms),
+  against the CPU the pipeline spent per sim tick: what the robotics costs, and what the rest is.
+Cheap figures are repeated (--repeats), pipeline runs too (--pipeline-repeats, default 3), and
+reported as min/median/max over repeats. With --profile,
 one more recorded pipeline run is sampled by py-spy per process during the ticking phase; the
 top self/inclusive costs per process go into the JSON (`profile`) and the raw collapsed stacks
 (flamegraph.pl input) into <out>.pyspy/.
