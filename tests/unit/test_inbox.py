@@ -12,30 +12,22 @@ from common import messages
 from common.clock import tick_to_ns
 from common.codec import decode, encode, peek_stamp_ns
 from common.node import Inbox, RateLimitedLog
-from common.topics import TOPICS, inputs_of
+from common.topics import PROCESSES, TOPICS, inputs_of
+from tests.samples import sample
 
 
 def inbox(process: str) -> Inbox:
     return Inbox(process, inputs_of(process), False, RateLimitedLog(logging.getLogger("test")))
 
 
-SAMPLES = {
-    "clock": lambda ns: messages.clock(ns),
-    "odom": lambda ns: messages.odometry(ns, 1.0, 2.0, 0.5, 0.3, 0.1, np.ones(6), np.ones(6)),
-    "imu": lambda ns: messages.imu(ns, [0.0, 0.0, 0.1], [0.1, 0.0, 9.8], 1e-4, 1e-3),
-    "scan": lambda ns: messages.laser_scan(ns, -1.0, 0.01, 0.1, 20.0, np.full(201, 3.0)),
-    "costmap": lambda ns: messages.occupancy_grid(ns, 0.05, (0.0, 0.0), np.zeros((20, 20), np.int8)),
-    "map_odom": lambda ns: messages.transform_stamped(ns, 0.1, 0.2, 0.01),
-    "goal_pose": lambda ns: messages.pose_stamped(ns, 1.0, 1.0, 0.0),
-    "plan": lambda ns: messages.path_with_z(ns, np.ones((30, 4))),
-    "cmd_vel": lambda ns: messages.twist_stamped(ns, 0.1, 0.0),
-}
+# every topic some process waits for: all are header-first types, or Clock
+INPUT_TOPICS = sorted({i.topic for p in PROCESSES for i in inputs_of(p, points=True)})
 
 
-@pytest.mark.parametrize("name", sorted(SAMPLES))
+@pytest.mark.parametrize("name", INPUT_TOPICS)
 def test_the_stamp_read_from_the_bytes_is_the_decoded_one(name):
     ns = tick_to_ns(123457) + 1
-    raw = encode(SAMPLES[name](ns), TOPICS[name].msgtype)
+    raw = encode(sample(name, ns), TOPICS[name].msgtype)
     assert peek_stamp_ns(raw) == messages.stamp_ns(decode(raw, TOPICS[name].msgtype)) == ns
     assert peek_stamp_ns(raw[:11]) is None
 
@@ -45,7 +37,7 @@ def test_the_mapper_skips_estimates_of_ticks_it_does_not_handle_and_keeps_its_ow
     cb = box.callback("estimate/ekf")
     box.callback("clock")(encode(messages.clock(0), TOPICS["clock"].msgtype))
     for k in range(13):
-        cb(encode(SAMPLES["odom"](tick_to_ns(k)), "nav_msgs/msg/Odometry"))
+        cb(encode(sample("estimate/ekf", tick_to_ns(k)), "nav_msgs/msg/Odometry"))
     held = sorted(k for (name, k) in box._held if name == "estimate/ekf")
     assert held == [0, 6, 12]
 
@@ -55,9 +47,9 @@ def test_garbage_is_still_counted_and_far_future_stamps_are_decoded_to_be_droppe
     box.callback("clock")(encode(messages.clock(0), TOPICS["clock"].msgtype))
     cb = box.callback("estimate/ekf")
     cb(b"garbage")
-    raw = bytearray(encode(SAMPLES["odom"](tick_to_ns(10**6)), "nav_msgs/msg/Odometry"))
+    raw = bytearray(encode(sample("estimate/ekf", tick_to_ns(10**6)), "nav_msgs/msg/Odometry"))
     cb(bytes(raw))  # not a tick the mapper handles, but far beyond any tick it will: bogus
-    nan = SAMPLES["odom"](tick_to_ns(6))
+    nan = sample("estimate/ekf", tick_to_ns(6))
     nan.pose.pose.position.x = float("nan")
     cb(encode(nan, "nav_msgs/msg/Odometry"))
     assert box.drops.counts["estimate/ekf"] == 3
@@ -68,8 +60,8 @@ def test_a_plan_sent_again_is_restamped_not_decoded_and_a_changed_one_is_decoded
     box = inbox("controller")
     cb = box.callback("plan")
     poses = messages.path_poses(tick_to_ns(3), np.ones((30, 4)))
-    first = encode(messages.path_with_z(tick_to_ns(3), None, poses=poses), "nav_msgs/msg/Path")
-    again = encode(messages.path_with_z(tick_to_ns(9), None, poses=poses), "nav_msgs/msg/Path")
+    first = encode(messages.path_message(tick_to_ns(3), poses), "nav_msgs/msg/Path")
+    again = encode(messages.path_message(tick_to_ns(9), poses), "nav_msgs/msg/Path")
     cb(first)
     cb(again)
     a, b = box._held[("plan", 6)], box._held[("plan", 12)]  # the controller takes the plan 3 ticks late
