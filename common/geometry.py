@@ -21,6 +21,12 @@ def yaw_from_quat(x: float, y: float, z: float, w: float) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
+def yaws_from_quats(q: np.ndarray) -> np.ndarray:
+    """(N,) yaw_from_quat of (N, 4) quaternions (x, y, z, w), vectorised."""
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
 def transform_points(world_from_base: tuple[float, float, float], pts: np.ndarray) -> np.ndarray:
     """Apply the SE2 pose (x, y, yaw) to (N, 2) points in the base frame."""
     x, y, yaw = world_from_base

@@ -14,7 +14,7 @@ from rosbags.typesys.base import Nodetype
 from common.clock import ns_to_stamp, stamp_to_ns
 from common.codec import TYPES
 from common.errors import MessageRejected
-from common.geometry import quat_from_yaw, yaw_from_quat
+from common.geometry import quat_from_yaw, yaw_from_quat, yaws_from_quats
 
 Time = TYPES["builtin_interfaces/msg/Time"]
 Header = TYPES["std_msgs/msg/Header"]
@@ -190,17 +190,17 @@ def path_xyyaw(msg) -> np.ndarray:
         return np.zeros((0, 3))
     xyq = require_finite(np.array([(p.x, p.y, q.x, q.y, q.z, q.w) for p, q in
                                    ((ps.pose.position, ps.pose.orientation) for ps in msg.poses)]), "pose")
-    qx, qy, qz, qw = xyq[:, 2], xyq[:, 3], xyq[:, 4], xyq[:, 5]
-    yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    return np.column_stack((xyq[:, :2], yaw))
+    return np.column_stack((xyq[:, :2], yaws_from_quats(xyq[:, 2:])))
 
 
-def path_with_z(ns: int, poses_xyyawz: np.ndarray, poses_ns: int | None = None, poses: list | None = None):
-    """nav_msgs/Path through (N, 4) (x [m], y [m], yaw [rad], z): the planner's z is the clearance [m].
-    The poses are stamped poses_ns (default ns); `poses`, when given, are those PoseStamped, already
-    built (a plan sent again: only the Path's own stamp is new)."""
-    if poses is None:
-        poses = path_poses(ns if poses_ns is None else poses_ns, poses_xyyawz)
+def path_with_z(ns: int, poses_xyyawz: np.ndarray):
+    """nav_msgs/Path through (N, 4) (x [m], y [m], yaw [rad], z): the planner's z is the clearance [m]."""
+    return path_message(ns, path_poses(ns, poses_xyyawz))
+
+
+def path_message(ns: int, poses: list):
+    """nav_msgs/Path stamped ns of PoseStamped already built (a plan sent again: only the Path's own
+    stamp is new)."""
     return TYPES["nav_msgs/msg/Path"](header=header(ns), poses=poses)
 
 

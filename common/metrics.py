@@ -8,12 +8,11 @@ smoothness (mean |delta heading| per sample), share of samples within 0.1/0.2/0.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 
-from common.geometry import point_to_polyline_distance, quat_from_yaw, wrap_angle
+from common.geometry import point_to_polyline_distance, quat_from_yaw, wrap_angle, yaws_from_quats
 
 
 def estimation_errors(gt: np.ndarray, est: np.ndarray) -> dict[str, float]:
@@ -81,5 +80,4 @@ def write_tum(path: Path, t_s: np.ndarray, poses: np.ndarray) -> None:
 
 def read_tum(path: Path) -> tuple[np.ndarray, np.ndarray]:
     a = np.loadtxt(path, ndmin=2)
-    yaw = np.array([math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)) for x, y, z, w in a[:, 4:8]])
-    return a[:, 0], np.column_stack((a[:, 1], a[:, 2], yaw))
+    return a[:, 0], np.column_stack((a[:, 1], a[:, 2], yaws_from_quats(a[:, 4:8])))

@@ -13,8 +13,8 @@ messages to publish, or yields them: each goes out as it is yielded); `run_proce
 from __future__ import annotations
 
 import argparse
-import json
 import gc
+import json
 import logging
 import os
 import signal
@@ -212,11 +212,13 @@ class Inbox:
         (read without the lock: next_tick only grows, so a stale value only keeps more)."""
         if self.realtime or topic_name == "clock" or specs[0].latched or not TOPICS[topic_name].due(tick):
             return True  # off-schedule stamps go on to be counted as drops
-        if self.first_tick is None:
-            return any(runs_at(self.process, tick + s.lag) for s in specs)
-        if tick > self.next_tick + FUTURE_WINDOW_TICKS:
+        if self.first_tick is not None and tick > self.next_tick + FUTURE_WINDOW_TICKS:
             return True  # bogus: counted as a drop once decoded
-        return any(tick + s.lag >= self.next_tick and runs_at(self.process, tick + s.lag) for s in specs)
+        return any(self._takes(tick + s.lag) for s in specs)
+
+    def _takes(self, k: int) -> bool:
+        """Tick k is one this process handles and has not handled yet (it may not have joined)."""
+        return (self.first_tick is None or k >= self.next_tick) and runs_at(self.process, k)
 
     def _store(self, topic_name: str, specs: list[Input], tick: int, msg) -> None:
         with self._cv:
@@ -251,9 +253,7 @@ class Inbox:
                 self._resend = True
             for spec in specs:
                 k = tick + spec.lag
-                if self.first_tick is not None and k < self.next_tick:
-                    continue
-                if runs_at(self.process, k):
+                if self._takes(k):
                     # first valid message wins: a re-send is identical, a late forgery is ignored
                     self._held.setdefault((topic_name, k), msg)
             # the main thread is woken only when the tick it waits for is complete (or it waits to

@@ -57,6 +57,11 @@ class Recording:
             raise ConfigError(f"{self.path}: no scenario.json; is this a zenav run folder?")
         return json.loads(p.read_text())
 
+    def scenario_toml(self) -> str:
+        """The recorded scenario as a scenario file (what `--scenario FILE` loads), without the
+        record of where it came from."""
+        return to_toml({k: v for k, v in self.scenario().items() if k != "source"})
+
 
 def load_run(path: Path, processes=RUN_PROCESSES) -> Recording:
     """Read every `<process>.mcap` of a run folder (missing ones are skipped)."""

@@ -405,7 +405,7 @@ def process_work_ms(run: Path) -> dict:
     import logging
 
     from common.node import Context, Inbox, RateLimitedLog, process_parser, scenario_from_flags
-    from common.recording import load_run, to_toml
+    from common.recording import load_run
     from common.sinks import McapSink, RerunSink
     from common.topics import inputs_of, runs_at
 
@@ -415,7 +415,7 @@ def process_work_ms(run: Path) -> dict:
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        (tmp / "scenario.toml").write_text(to_toml(json.loads((run / "scenario.json").read_text())))
+        (tmp / "scenario.toml").write_text(rec.scenario_toml())
         for name in ("estimator", "mapper", "planner", "controller"):
             args = process_parser(name, "bench").parse_args(["--scenario", str(tmp / "scenario.toml")])
             log = logging.getLogger(f"bench.{name}")

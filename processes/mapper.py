@@ -237,11 +237,9 @@ class MapperCore:
         L[hits] = np.minimum(L[hits] + p.l_hit, p.l_max)
         touched = np.concatenate((free, hits))
         self.evidence.reshape(-1)[touched] = np.clip(L[touched] * (1.0 / self.threshold), 0.0, 1.0)
-        obs = self.observed.reshape(-1)
-        obs[free] = True
-        obs[hits] = True
+        self.observed.reshape(-1)[touched] = True
         self.updates += 1
-        self._refresh(np.concatenate((free, hits)))
+        self._refresh(touched)
 
     @staticmethod
     def _split(hits: np.ndarray, passed: np.ndarray, scratch: np.ndarray):

@@ -138,7 +138,7 @@ class PlannerCore:
         called blocked too early (it is then re-planned on the exact field), never too late."""
         lethal = cost == LETHAL
         if self.path is not None:
-            if self._grid != grid or self._lethal is None or self.clear is None:
+            if self._grid != grid:  # another grid: the plan is measured afresh
                 self.clear = self.footprint(cost, grid).clearances(self.path[:, :3])
             else:
                 rows, cols = np.nonzero(lethal & ~self._lethal)
@@ -525,10 +525,10 @@ class Shell:
         from common.clock import tick_to_ns
 
         if path is None:
-            return messages.path_with_z(tick_to_ns(tick), np.zeros((0, 4)))
+            return messages.path_message(tick_to_ns(tick), [])
         if path is not self._sent[0]:
             self._sent = (path, messages.path_poses(tick_to_ns(tick), path))
-        return messages.path_with_z(tick_to_ns(tick), path, poses=self._sent[1])
+        return messages.path_message(tick_to_ns(tick), self._sent[1])
 
 
 def main(argv=None) -> int:

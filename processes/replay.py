@@ -40,7 +40,7 @@ from common.clock import ns_to_tick
 from common.codec import decode
 from common.errors import CodecError, MessageRejected, ZenavError
 from common.node import READY_PREFIX, parse_set
-from common.recording import (TopicReport, compare_topic, first_divergence, load_run, to_toml,
+from common.recording import (TopicReport, compare_topic, first_divergence, load_run,
                               topic_hashes)
 from common.scenario import load
 from common.topics import (ESTIMATE_MODES, PROCESSES, SUPERVISOR, TOPICS, inputs_of, published_by,
@@ -87,9 +87,8 @@ def main(argv=None) -> int:
         return 2
     try:
         rec = load_run(args.run)
-        scenario_data = rec.scenario()
         drive_with = args.drive_with or _recorded_drive_with(args.run)
-        toml = to_toml({k: v for k, v in scenario_data.items() if k != "source"})
+        toml = rec.scenario_toml()
         with tempfile.TemporaryDirectory() as tmp:  # check the --set before making a folder
             (Path(tmp) / "scenario.toml").write_text(toml)
             load(str(Path(tmp) / "scenario.toml"), parse_set(args.set))

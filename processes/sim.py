@@ -98,7 +98,10 @@ class SimCore:
         robot_bodies = [m.body(n).id for n in ("chassis", "wheel_left", "wheel_right")]
         self._chassis = m.body("chassis").id
         self._robot_geom = np.isin(m.geom_bodyid, robot_bodies).tolist()  # by geom id
-        self.odom_cov: tuple[np.ndarray, np.ndarray] | None = None  # the odometry's, for its messages
+        # the odometry's covariances (constant), 6x6 pose and twist as its messages carry them
+        xy_var, yaw_var, v_var, w_var = odom_variances(scenario.noise, scenario.robot, DT_S)
+        self.odom_cov = (np.diag([xy_var, xy_var, 1e6, 1e6, 1e6, yaw_var]).ravel(),
+                         np.diag([v_var, 1e6, 1e6, 1e6, 1e6, w_var]).ravel())
         self._floor = m.geom("floor").id
         self._enc = [m.sensor("encoder_left").adr[0], m.sensor("encoder_right").adr[0]]
         self._gyro = m.sensor("gyro").adr[0]
@@ -346,12 +349,8 @@ def publish_frame(outbox: Outbox, core: SimCore, frame: Frame) -> None:
     truth (no process waits for it: the supervisor watches it) and the MCAP writes: what the
     processes wait for goes out first."""
     ns = tick_to_ns(frame.tick)
-    noise, r = core.scenario.noise, core.scenario.robot
+    noise = core.scenario.noise
     outbox.new_tick()
-    if core.odom_cov is None:  # constant: built once
-        xy_var, yaw_var, v_var, w_var = odom_variances(noise, r, DT_S)
-        core.odom_cov = (np.diag([xy_var, xy_var, 1e6, 1e6, 1e6, yaw_var]).ravel(),
-                         np.diag([v_var, 1e6, 1e6, 1e6, 1e6, w_var]).ravel())
     outbox.publish("odom", messages.odometry(ns, *frame.odom, pose_cov=core.odom_cov[0],
                                              twist_cov=core.odom_cov[1]), ns, defer=True)
     outbox.publish("imu", messages.imu(ns, frame.gyro, frame.accel, noise.gyro_sigma_radps**2,
@@ -452,19 +451,23 @@ def _run(ctx: Context, mcap, stop: threading.Event) -> int:
     if latencies:
         # tick latency: clock k sent -> cmd_vel k held, wall time (what issue #9's target is about)
         lat_ms = np.array(latencies) * 1e3
-        ctx.stats["tick_latency_ms"] = dict(zip(("p50", "p90", "p99", "max"),
-                                                np.percentile(lat_ms, [50, 90, 99, 100]).round(3).tolist()))
+        ctx.stats["tick_latency_ms"] = _percentiles(lat_ms, (50, 90, 99))
         ctx.stats["loop_wall_s"] = round(time.monotonic() - wall0, 3)
     if behind:
         # realtime: how far behind the 60 Hz schedule each clock went out, by the sim's own clock
         # (a bystander on the bus adds its own delays); late = more than one period behind
         b_ms = np.maximum(np.array(behind), 0.0) * 1e3
-        ctx.stats["behind_schedule_ms"] = dict(zip(("p50", "p99", "max"),
-                                                   np.percentile(b_ms, [50, 99, 100]).round(3).tolist()))
+        ctx.stats["behind_schedule_ms"] = _percentiles(b_ms, (50, 99))
         ctx.stats["late_ticks"] = int((b_ms > DT_S * 1e3).sum())
     ctx.stats.update(ticks=core.tick, stale_commands=stale, collisions=core.collisions)
     write_stats(ctx, outbox.published)
     return 0
+
+
+def _percentiles(ms: np.ndarray, ps: tuple[int, ...]) -> dict:
+    """{"p50": .., .., "max": ..} of ms, to the microsecond."""
+    values = np.percentile(ms, [*ps, 100]).round(3).tolist()
+    return dict(zip([f"p{p}" for p in ps] + ["max"], values))
 
 
 def _wait_ready(ctx: Context, goal_seen: threading.Event, stop: threading.Event) -> bool:
