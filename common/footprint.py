@@ -19,7 +19,7 @@ import math
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
-from common.grid import LETHAL, GridSpec
+from zenav.common.grid import LETHAL, GridSpec
 
 N_CIRCLES = 3
 
@@ -200,7 +200,7 @@ def _box_corner_in_robot(box: np.ndarray, poses: np.ndarray, hl: float, hw: floa
 def ground_truth_clearance(scenario, poses: np.ndarray) -> np.ndarray:
     """(N,) distance [m] from the robot's footprint at each ground-truth pose (N, 3) to the nearest
     solid of the scenario's world (common/world.solids) that reaches the robot's height band."""
-    from common.world import solids
+    from zenav.common.scenario.world import solids
 
     r = scenario.robot
     boxes = []

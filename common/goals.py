@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from common.topics import TOPICS
+from zenav.common.protocol.topics import TOPICS
 
 
 class GoalSequence:

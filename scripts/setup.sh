@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
-# Create .venv with zenav and its dependencies (Python >= 3.11 on PATH as python3.11 or python3).
+# Create .venv with zenav and its dependencies at the versions pinned in constraints.txt
+# (Python >= 3.11 on PATH as python3.11 or python3).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-$(command -v python3.11 || command -v python3)}
 "$PY" -c 'import sys; assert sys.version_info >= (3, 11), "zenav needs Python >= 3.11"'
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install --quiet --upgrade pip
-.venv/bin/python -m pip install --quiet -e .
+.venv/bin/python -m pip install --quiet -c constraints.txt -e .

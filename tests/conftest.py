@@ -1,8 +1,1 @@
-"""Puts the repository root on sys.path so tests import `common`, `processes` and `models`."""
-
-import sys
-from pathlib import Path
-
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+"""Tests import zenav as installed (`pip install -e .`): `zenav.common`, `zenav.processes`, `zenav.models`."""

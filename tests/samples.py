@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from common import messages
-from common.topics import TOPICS
+from zenav.common.protocol import messages
+from zenav.common.protocol.topics import TOPICS
 
 
 def sample(topic_name: str, ns: int):
@@ -22,7 +22,7 @@ def sample(topic_name: str, ns: int):
     if t == "sensor_msgs/msg/PointCloud2":
         return messages.point_cloud(ns, np.ones((10, 3)))
     if t == "sensor_msgs/msg/Image":
-        from common.codec import TYPES
+        from zenav.common.protocol.codec import TYPES
 
         return TYPES[t](header=messages.header(ns), height=2, width=2, encoding="rgb8", is_bigendian=0,
                         step=6, data=np.zeros(12, np.uint8))
@@ -42,6 +42,6 @@ def sample(topic_name: str, ns: int):
 
 
 def TYPES_STRING(**kw):
-    from common.codec import TYPES
+    from zenav.common.protocol.codec import TYPES
 
     return TYPES["std_msgs/msg/String"](**kw)

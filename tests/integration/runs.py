@@ -25,6 +25,6 @@ def pids_of(pattern: str) -> list[int]:
 
 def sigkill_the(process: str, out: Path) -> None:
     """SIGKILL the one `process` (sim, estimator, ...) of the run writing to `out`."""
-    victims = pids_of(f"processes.{process} .*{out}")
+    victims = pids_of(f"zenav.processes.{process} .*{out}")
     assert len(victims) == 1, victims
     os.kill(victims[0], signal.SIGKILL)

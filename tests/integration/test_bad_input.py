@@ -19,12 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from common import messages
-from common.clock import tick_to_ns
-from common.codec import decode, encode
-from common.sinks import read_mcap
-from common.topics import TOPICS
-from processes.supervisor import free_port
+from zenav.common.protocol import messages
+from zenav.common.protocol.clock import tick_to_ns
+from zenav.common.protocol.codec import decode, encode
+from zenav.common.recording.sinks import read_mcap
+from zenav.common.protocol.topics import TOPICS
+from zenav.processes.supervisor.shell import free_port
 from tests.samples import sample
 
 REPO = Path(__file__).resolve().parents[2]
@@ -85,12 +85,12 @@ def _size(path: Path) -> int:
 
 
 def test_bad_input_on_every_topic_is_dropped_and_the_run_carries_on(tmp_path):
-    from common.bus import Bus
+    from zenav.common.runtime.bus import Bus
 
     port = free_port()
     out = tmp_path / "fuzz"
     env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
-    proc = subprocess.Popen([sys.executable, "-m", "processes.supervisor", "run", "--out", str(out),
+    proc = subprocess.Popen([sys.executable, "-m", "zenav.processes.supervisor", "run", "--out", str(out),
                              "--quiet", "--listen", f"tcp/127.0.0.1:{port}"], cwd=REPO, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     stop = threading.Event()

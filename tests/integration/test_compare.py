@@ -21,7 +21,7 @@ PATH_KEYS = ("mean_dev_m", "max_dev_m", "length_m", "smoothness_rad", "within_0_
 def report(tmp_path_factory):
     out = tmp_path_factory.mktemp("compare")
     env = dict(os.environ, RERUN_ANALYTICS="0")
-    done = subprocess.run([sys.executable, "-m", "processes.compare", "--scenario", "default", "--seeds", "1",
+    done = subprocess.run([sys.executable, "-m", "zenav.processes.tools.compare", "--scenario", "default", "--seeds", "1",
                            "--out", str(out), "--set", "time_limit_s=5"], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stdout + done.stderr

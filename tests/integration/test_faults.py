@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common.sinks import mcap_is_complete, read_mcap
+from zenav.common.recording.sinks import mcap_is_complete, read_mcap
 from tests.integration.runs import pids_of, sigkill_the, wait_for_line
 
 REPO = Path(__file__).resolve().parents[2]
@@ -22,7 +22,7 @@ ENV = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
 
 
 def start_run(out: Path, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "processes.supervisor", "run", "--out", str(out),
+    return subprocess.Popen([sys.executable, "-m", "zenav.processes.supervisor", "run", "--out", str(out),
                              "--quiet", *extra], cwd=REPO, env=ENV, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
 
@@ -115,7 +115,7 @@ def test_a_killed_supervisor_leaves_nothing_running_and_says_interrupted(tmp_pat
 
 
 def _run_exit(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "processes.supervisor", *args], cwd=REPO, env=ENV,
+    return subprocess.run([sys.executable, "-m", "zenav.processes.supervisor", *args], cwd=REPO, env=ENV,
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -145,7 +145,7 @@ def test_an_unreachable_endpoint_exits_2_with_one_line():
     result = _run_exit("process", "estimator", "--connect", "tcp/127.0.0.1:1")
     assert result.returncode == 2
     assert "no zenoh peer answered at tcp/127.0.0.1:1" in _one_line(result.stderr)
-    assert not pids_of("processes.estimator --connect tcp/127.0.0.1:1")
+    assert not pids_of("zenav.processes.estimator --connect tcp/127.0.0.1:1")
 
 
 def test_a_process_that_keeps_crashing_ends_the_run_with_a_clear_reason(tmp_path):
@@ -155,7 +155,7 @@ def test_a_process_that_keeps_crashing_ends_the_run_with_a_clear_reason(tmp_path
     killed: set[int] = set()
     deadline = time.monotonic() + 300
     while proc.poll() is None and time.monotonic() < deadline:
-        for pid in pids_of(f"processes.planner .*{out}"):
+        for pid in pids_of(f"zenav.processes.planner .*{out}"):
             if pid not in killed:
                 killed.add(pid)
                 os.kill(pid, signal.SIGKILL)

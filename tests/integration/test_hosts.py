@@ -59,11 +59,11 @@ def test_sim_on_another_host_reaches_the_goal_through_a_2_s_link_cut(tmp_path):
     out = tmp_path / "two_hosts"
     with TwoHosts() as hosts:
         endpoint = f"tcp/{hosts.addr_a}:7447"
-        supervisor = hosts.popen(hosts.a, "-m", "processes.supervisor", "run", "--out", str(out),
+        supervisor = hosts.popen(hosts.a, "-m", "zenav.processes.supervisor", "run", "--out", str(out),
                                  "--quiet", "--listen", endpoint,
                                  "--processes", "estimator,mapper,planner,controller")
         time.sleep(2.0)
-        sim = hosts.popen(hosts.b, "-m", "processes.sim", "--connect", endpoint, "--listen",
+        sim = hosts.popen(hosts.b, "-m", "zenav.processes.sim", "--connect", endpoint, "--listen",
                           f"tcp/{hosts.addr_b}:0", "--scenario", "default", "--out", str(out))
         try:
             # the sim started by hand logs to its terminal; that it is driving shows in its MCAP

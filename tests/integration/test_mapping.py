@@ -12,19 +12,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from common import messages
-from common.codec import decode
-from common.grid import OCCUPIED, UNKNOWN, GridSpec
-from common.scenario import load
-from common.sinks import read_mcap
-from processes.mapper import inflate
+from zenav.common.protocol import messages
+from zenav.common.protocol.codec import decode
+from zenav.common.grid import OCCUPIED, UNKNOWN, GridSpec
+from zenav.common.scenario.params import load
+from zenav.common.recording.sinks import read_mcap
+from zenav.processes.mapper.shell import inflate
 
 REPO = Path(__file__).resolve().parents[2]
 
 
 def run(scenario: str, out: Path) -> dict:
     env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
-    result = subprocess.run([sys.executable, "-m", "processes.supervisor", "run", "--scenario", scenario,
+    result = subprocess.run([sys.executable, "-m", "zenav.processes.supervisor", "run", "--scenario", scenario,
                              "--out", str(out), "--quiet"], cwd=REPO, env=env, capture_output=True,
                             text=True, timeout=300)
     assert (out / "summary.json").exists(), result.stdout + result.stderr

@@ -13,13 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from common import messages
-from common.codec import decode
-from common.scenario import PlannerParams
-from common.sinks import read_mcap
+from zenav.common.protocol import messages
+from zenav.common.protocol.codec import decode
+from zenav.common.scenario.params import PlannerParams
+from zenav.common.recording.sinks import read_mcap
 
 REPO = Path(__file__).resolve().parents[2]
-START, GOAL = (6.43, 5.33, 169.4), (4.2, 8.36, -49.7)  # pair 1 of scripts/eval_navigation.py (seed 6)
+START, GOAL = (6.43, 5.33, 169.4), (4.2, 8.36, -49.7)  # pair 1 of processes/tools/eval_navigation.py (seed 6)
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +27,7 @@ def pair_run(tmp_path_factory) -> tuple[subprocess.CompletedProcess, Path]:
     out = tmp_path_factory.mktemp("nav") / "pair"
     env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
     result = subprocess.run(
-        [sys.executable, "-m", "processes.supervisor", "run", "--scenario", "default", "--out", str(out),
+        [sys.executable, "-m", "zenav.processes.supervisor", "run", "--scenario", "default", "--out", str(out),
          "--quiet", "--drive-with", "ekf", "--set", f"start=[{START[0]}, {START[1]}, {START[2]}]",
          "--set", f"goals=[{{pose=[{GOAL[0]}, {GOAL[1]}, {GOAL[2]}]}}]"],
         cwd=REPO, env=env, capture_output=True, text=True, timeout=400)

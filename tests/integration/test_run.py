@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from common.codec import decode
-from common.sinks import read_mcap
-from common.topics import TOPICS
+from zenav.common.protocol.codec import decode
+from zenav.common.recording.sinks import read_mcap
+from zenav.common.protocol.topics import TOPICS
 
 REPO = Path(__file__).resolve().parents[2]
 RUN_TIMEOUT_S = 300
@@ -22,7 +22,7 @@ RUN_TIMEOUT_S = 300
 
 def zenav(*args, timeout=RUN_TIMEOUT_S) -> subprocess.CompletedProcess:
     env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
-    return subprocess.run([sys.executable, "-m", "processes.supervisor", *args], cwd=REPO, env=env,
+    return subprocess.run([sys.executable, "-m", "zenav.processes.supervisor", *args], cwd=REPO, env=env,
                           capture_output=True, text=True, timeout=timeout)
 
 

@@ -15,15 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
-from common import messages
-from common.bus import Bus
-from common.clock import DT_S, ns_to_tick
-from common.codec import decode
-from common.scenario import load
-from common.sinks import mcap_is_complete, read_mcap
-from common.topics import TOPICS
-from processes.sim import WATCHDOG_DECEL_SHARE
-from processes.supervisor import free_port
+from zenav.common.protocol import messages
+from zenav.common.runtime.bus import Bus
+from zenav.common.protocol.clock import DT_S, ns_to_tick
+from zenav.common.protocol.codec import decode
+from zenav.common.scenario.params import load
+from zenav.common.recording.sinks import mcap_is_complete, read_mcap
+from zenav.common.protocol.topics import TOPICS
+from zenav.processes.sim.shell import WATCHDOG_DECEL_SHARE
+from zenav.processes.supervisor.shell import free_port
 from tests.integration.runs import sigkill_the, wait_for_line
 
 REPO = Path(__file__).resolve().parents[2]
@@ -80,7 +80,7 @@ def test_the_watchdog_stops_the_robot_within_the_decel_limit_when_the_controller
     cruise = load("default").controller.cruise_speed_mps
     out = tmp_path / "watchdog"
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    proc = subprocess.Popen([sys.executable, "-m", "processes.supervisor", "run", "--realtime",
+    proc = subprocess.Popen([sys.executable, "-m", "zenav.processes.supervisor", "run", "--realtime",
                              "--scenario", "default", "--listen", endpoint, "--out", str(out), "--quiet"],
                             cwd=REPO, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

@@ -6,9 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from common import scenario as sc
-from common.world import OBSTACLE_GROUP, ROBOT_GROUP, build_model, solids
-from models import MODELS_DIR
+from zenav.common.scenario import params as sc
+from zenav.common.scenario.world import OBSTACLE_GROUP, ROBOT_GROUP, build_model, solids
+from zenav.models import MODELS_DIR
 
 ROBOT_BODIES = ("chassis", "wheel_left", "wheel_right")
 ROBOT_GEOMS = ("chassis", "wheel_left", "wheel_right", "caster_front", "caster_rear")

@@ -5,11 +5,11 @@ from __future__ import annotations
 import json
 import numpy as np
 
-from common import messages
-from common.codec import encode
-from common.config import from_dict
-from common.recording import compare_topic, field_diff, first_divergence, to_toml, topic_hashes
-from common.scenario import Scenario, load
+from zenav.common.protocol import messages
+from zenav.common.protocol.codec import encode
+from zenav.common.scenario.config import from_dict
+from zenav.common.recording.reader import compare_topic, field_diff, first_divergence, to_toml, topic_hashes
+from zenav.common.scenario.params import Scenario, load
 
 ODOM = "nav_msgs/msg/Odometry"
 
@@ -63,7 +63,7 @@ def test_topic_hash_changes_with_a_byte_or_a_tick():
 
 
 def test_a_recorded_scenario_written_as_toml_loads_back_equal(tmp_path):
-    from common.config import to_dict
+    from zenav.common.scenario.config import to_dict
 
     # what the supervisor writes as scenario.json, with overrides that exercise nested tables
     data = json.loads(json.dumps(to_dict(load("default", {"seed": 5, "ekf.q_v_m2ps3": 3.5}))))

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from common.recording import load_run, to_toml, topic_hashes
+from zenav.common.recording.reader import load_run, to_toml, topic_hashes
 
 REPO = Path(__file__).resolve().parents[2]
 GOLDEN = REPO / "recordings" / "golden"
@@ -33,7 +33,7 @@ def test_there_are_golden_recordings_and_they_are_small():
 
 @pytest.mark.parametrize("name", GOLDEN_RUNS)
 def test_replay_of_a_golden_recording_reproduces_every_process_output(name, tmp_path):
-    done = python_m("processes.replay", str(GOLDEN / name), "--out", str(tmp_path / "replay"))
+    done = python_m("zenav.processes.tools.replay", str(GOLDEN / name), "--out", str(tmp_path / "replay"))
     # a failure prints replay's own report: the table and the first divergence (topic, tick, field)
     assert done.returncode == 0, f"replay of {name} diverged (refresh deliberately with " \
                                  f"`zenav replay --refresh-golden {name}`):\n{done.stdout}\n{done.stderr}"
@@ -50,7 +50,7 @@ def test_replay_of_a_golden_recording_reproduces_every_process_output(name, tmp_
 
 def test_a_changed_parameter_makes_replay_name_the_first_divergence_and_fail(tmp_path):
     name = GOLDEN_RUNS[0]
-    done = python_m("processes.replay", str(GOLDEN / name), "--process", "estimator", "--last-tick", "60",
+    done = python_m("zenav.processes.tools.replay", str(GOLDEN / name), "--process", "estimator", "--last-tick", "60",
                     "--set", "ekf.q_v_m2ps3=40.0", "--out", str(tmp_path / "replay"))
     assert done.returncode == 1, done.stdout + done.stderr
     first = next(line for line in done.stdout.splitlines() if line.startswith("FIRST DIVERGENCE"))
@@ -63,7 +63,7 @@ def test_a_changed_parameter_makes_replay_name_the_first_divergence_and_fail(tmp
 
 
 def test_diff_of_two_goldens_shows_summaries_and_the_first_divergence(capsys):
-    from processes.replay import diff_main
+    from zenav.processes.tools.replay import diff_main
 
     a, b = (str(GOLDEN / n) for n in GOLDEN_RUNS[:2])
     assert diff_main([a, b]) == 1
@@ -83,7 +83,7 @@ def test_lockstep_runs_repeat_the_golden_message_for_message_and_another_seed_do
     drive_with = json.loads((golden / "summary.json").read_text())["drive_with"]
     env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
     runs = {"same": [], "other": ["--seed", "7"]}
-    procs = {k: subprocess.Popen([sys.executable, "-m", "processes.supervisor", "run", "--quiet",
+    procs = {k: subprocess.Popen([sys.executable, "-m", "zenav.processes.supervisor", "run", "--quiet",
                                   "--out", str(tmp_path / k), "--scenario", str(tmp_path / "scenario.toml"),
                                   "--drive-with", drive_with, "--set", "time_limit_s=1.5", *extra],
                                  cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)

@@ -8,11 +8,11 @@ import os
 import numpy as np
 import pytest
 
-from common import messages
-from common.clock import tick_to_ns
-from common.codec import encode
-from common.topics import TOPICS
-from processes import bench
+from zenav.common.protocol import messages
+from zenav.common.protocol.clock import tick_to_ns
+from zenav.common.protocol.codec import encode
+from zenav.common.protocol.topics import TOPICS
+from zenav.processes.tools import bench
 
 
 def test_dist_gives_order_statistics_and_handles_no_samples():
@@ -72,15 +72,15 @@ def test_tick_observer_measures_clock_to_cmd_vel_per_tick():
 
 def test_profile_summary_ranks_self_and_inclusive_frames(tmp_path):
     raw = tmp_path / "p.pyspy.txt"
-    raw.write_text('process 1:"python -m processes.mapper";_loop (common/node.py:10);update (m.py:3);walk (m.py:9) 30\n'
-                   'process 1:"python -m processes.mapper";_loop (common/node.py:10);publish (n.py:5) 10\n'
-                   'process 1:"python -m processes.mapper";_loop (common/node.py:10);Condition.wait (threading.py:3) 50\n')
+    raw.write_text('process 1:"python -m processes.mapper";_loop (common/runtime/node.py:10);update (m.py:3);walk (m.py:9) 30\n'
+                   'process 1:"python -m processes.mapper";_loop (common/runtime/node.py:10);publish (n.py:5) 10\n'
+                   'process 1:"python -m processes.mapper";_loop (common/runtime/node.py:10);Condition.wait (threading.py:3) 50\n')
     p = bench.profile_summary(raw, cpu_ms_per_tick=4.0)
     assert p["samples"] == 40 and p["waiting_samples"] == 50 and p["no_python_frame_samples"] == 0
     assert p["self_pct"][0][:2] == ["walk (m.py)", 75.0]
     assert p["self_pct"][0][2] == pytest.approx(3.0)
     incl = {f: v for f, v, _ in p["inclusive_pct"]}
-    assert incl["_loop (common/node.py)"] == 100.0 and incl["update (m.py)"] == 75.0
+    assert incl["_loop (common/runtime/node.py)"] == 100.0 and incl["update (m.py)"] == 75.0
 
 
 def test_targets_say_by_how_much_a_target_is_missed():

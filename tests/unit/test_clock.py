@@ -1,8 +1,8 @@
-"""common/clock.py: tick <-> ns round trip."""
+"""common/protocol/clock.py: tick <-> ns round trip."""
 
 import numpy as np
 
-from common.clock import NS_PER_S, ns_to_stamp, ns_to_tick, stamp_to_ns, tick_to_ns, tick_to_s
+from zenav.common.protocol.clock import NS_PER_S, ns_to_stamp, ns_to_tick, stamp_to_ns, tick_to_ns, tick_to_s
 
 N_TICKS = 1_000_000
 

@@ -1,4 +1,4 @@
-"""common/codec.py + common/messages.py: every builder through CDR and back; bad payloads."""
+"""common/protocol/codec.py + common/protocol/messages.py: every builder through CDR and back; bad payloads."""
 
 import math
 import zlib
@@ -6,12 +6,12 @@ import zlib
 import numpy as np
 import pytest
 
-from common import messages as m
-from common.clock import tick_to_ns
-from common.codec import decode, encode, msg_class, schema_text
-from common.errors import CodecError, MessageRejected
-from common.grid import GridSpec
-from common.topics import TOPICS
+from zenav.common.protocol import messages as m
+from zenav.common.protocol.clock import tick_to_ns
+from zenav.common.protocol.codec import decode, encode, msg_class, schema_text
+from zenav.common.errors import CodecError, MessageRejected
+from zenav.common.grid import GridSpec
+from zenav.common.protocol.topics import TOPICS
 
 NS = tick_to_ns(123_457)  # not a whole second: nanosec != 0
 RNG = np.random.default_rng(7)

@@ -1,11 +1,11 @@
-"""processes/compare.py: ATE, RPE (evo's definitions), association, the tables and the HTML."""
+"""processes/tools/compare.py: ATE, RPE (evo's definitions), association, the tables and the HTML."""
 
 import math
 
 import numpy as np
 import pytest
 
-from processes.compare import associate, ate_m, cell, md_to_html, rpe_m, rpe_pairs, se2, stats
+from zenav.processes.tools.compare import associate, ate_m, cell, md_to_html, rpe_m, rpe_pairs, se2, stats
 
 
 def straight(n: int, step: float) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""common/config.py + common/scenario.py: load, validate, override; one-line errors naming file and key."""
+"""common/scenario/config.py + common/scenario/params.py: load, validate, override; one-line errors naming file and key."""
 
 import dataclasses
 import json
@@ -6,10 +6,10 @@ import re
 
 import pytest
 
-from common import scenario as sc
-from common.config import from_dict, to_dict, with_overrides
-from common.errors import ConfigError
-from models import SCENARIOS_DIR
+from zenav.common.scenario import params as sc
+from zenav.common.scenario.config import from_dict, to_dict, with_overrides
+from zenav.common.errors import ConfigError
+from zenav.models import SCENARIOS_DIR
 
 DEFAULT_TEXT = (SCENARIOS_DIR / "default.toml").read_text()
 

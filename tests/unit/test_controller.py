@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from common.clock import DT_S
-from common.scenario import ControllerParams, RobotParams
-from processes.controller import (ControllerCore, curvature_constraint, free_arc_length,
+from zenav.common.protocol.clock import DT_S
+from zenav.common.scenario.params import ControllerParams, RobotParams
+from zenav.processes.controller.shell import (ControllerCore, curvature_constraint, free_arc_length,
                                   lookahead_distance, scan_points_base, travel_directions)
 
 ROBOT = RobotParams()

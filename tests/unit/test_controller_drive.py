@@ -1,4 +1,4 @@
-"""processes/controller.py: a drive simulated with the exact unicycle stays within the robot's
+"""processes/controller/shell.py: a drive simulated with the exact unicycle stays within the robot's
 limits, arrives within the goal tolerances, turns on the spot when the path is behind."""
 
 import math
@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from common.clock import DT_S
-from common.geometry import wrap_angle
-from common.scenario import ControllerParams, RobotParams
-from processes.controller import ControllerCore, approach_velocity_scaling, lookahead_point
-from processes.planner import resample, tangent_yaws
+from zenav.common.protocol.clock import DT_S
+from zenav.common.geometry import wrap_angle
+from zenav.common.scenario.params import ControllerParams, RobotParams
+from zenav.processes.controller.shell import ControllerCore, approach_velocity_scaling, lookahead_point
+from zenav.processes.planner.shell import resample, tangent_yaws
 
 ROBOT = RobotParams()
 PARAMS = ControllerParams()

@@ -1,4 +1,4 @@
-"""processes/estimator.py (EKF over [x, y, yaw, v, w, b_g]) and common/nees.py."""
+"""processes/estimator/shell.py (EKF over [x, y, yaw, v, w, b_g]) and common/evaluation/nees.py."""
 
 import dataclasses
 import math
@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from common.clock import DT_S
-from common.geometry import wrap_angle
-from common.nees import average_band, integrated_autocorrelation_time, nees_series, nees_summary
-from common.scenario import EkfParams
-from processes.estimator import (BIAS, H_GYRO, H_ODOM_RATES, H_POSE, N_STATE, Ekf, EstimatorCore, unicycle,
+from zenav.common.protocol.clock import DT_S
+from zenav.common.geometry import wrap_angle
+from zenav.common.evaluation.nees import average_band, integrated_autocorrelation_time, nees_series, nees_summary
+from zenav.common.scenario.params import EkfParams
+from zenav.processes.estimator.shell import (BIAS, H_GYRO, H_ODOM_RATES, H_POSE, N_STATE, Ekf, EstimatorCore, unicycle,
                                  unicycle_jacobian)
 
 

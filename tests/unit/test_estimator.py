@@ -1,4 +1,4 @@
-"""processes/estimator.py: motion model, EKF update against hand-worked maths, gating, wrapping."""
+"""processes/estimator/shell.py: motion model, EKF update against hand-worked maths, gating, wrapping."""
 
 import functools
 import math
@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from common.clock import DT_S
-from common.geometry import wrap_angle
-from common.scenario import EkfParams
-from processes import estimator
-from processes.estimator import (
+from zenav.common.protocol.clock import DT_S
+from zenav.common.geometry import wrap_angle
+from zenav.common.scenario.params import EkfParams
+from zenav.processes.estimator import shell as estimator
+from zenav.processes.estimator.shell import (
     H_GYRO,
     H_ODOM_RATES,
     H_POSE,

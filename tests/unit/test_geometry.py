@@ -5,7 +5,7 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
-from common.geometry import (
+from zenav.common.geometry import (
     point_to_polyline_distance,
     quat_from_yaw,
     transform_points,

@@ -8,11 +8,11 @@ import logging
 import numpy as np
 import pytest
 
-from common import messages
-from common.clock import tick_to_ns
-from common.codec import decode, encode, peek_stamp_ns
-from common.node import Inbox, RateLimitedLog
-from common.topics import PROCESSES, TOPICS, inputs_of
+from zenav.common.protocol import messages
+from zenav.common.protocol.clock import tick_to_ns
+from zenav.common.protocol.codec import decode, encode, peek_stamp_ns
+from zenav.common.runtime.node import Inbox, RateLimitedLog
+from zenav.common.protocol.topics import PROCESSES, TOPICS, inputs_of
 from tests.samples import sample
 
 

@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from common.geometry import compose, invert, wrap_angle
-from common.grid import GridSpec
-from common.localization import MapFrame
-from common.scenario import MapperParams, RobotParams
-from processes.mapper import MapperCore
+from zenav.common.geometry import compose, invert, wrap_angle
+from zenav.common.grid import GridSpec
+from zenav.common.drive_pose import MapFrame
+from zenav.common.scenario.params import MapperParams, RobotParams
+from zenav.processes.mapper.shell import MapperCore
 
 ANGLES = np.linspace(-math.radians(135), math.radians(135), 271)
 RANGE_MAX = 8.0
@@ -28,7 +28,7 @@ def test_compose_and_invert_are_the_se2_group():
 
 
 def test_map_frame_moves_the_estimate_by_the_latest_correction():
-    from common import messages
+    from zenav.common.protocol import messages
 
     frame = MapFrame()
     assert frame.pose((1.0, 2.0, 0.5, 0.3, 0.0)) == (1.0, 2.0, 0.5)  # identity before any

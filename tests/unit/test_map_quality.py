@@ -1,12 +1,12 @@
-"""common/mapquality.py: the map-against-ground-truth figures and the forks test, on hand-made grids."""
+"""common/evaluation/mapquality.py: the map-against-ground-truth figures and the forks test, on hand-made grids."""
 
 import numpy as np
 import pytest
 
-from common.grid import FREE, OCCUPIED, UNKNOWN, GridSpec
-from common.mapquality import forks_figures, gt_window, occupancy_figures, solid_cells
-from common.scenario import load
-from common.world import ground_truth_grid, solids
+from zenav.common.grid import FREE, OCCUPIED, UNKNOWN, GridSpec
+from zenav.common.evaluation.mapquality import forks_figures, gt_window, occupancy_figures, solid_cells
+from zenav.common.scenario.params import load
+from zenav.common.scenario.world import ground_truth_grid, solids
 
 
 def test_iou_counts_only_the_cells_the_lidar_saw():

@@ -1,4 +1,4 @@
-"""processes/mapper.py: the exact grid walk against brute-force sampling, log-odds, inflation."""
+"""processes/mapper/shell.py: the exact grid walk against brute-force sampling, log-odds, inflation."""
 
 import math
 
@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy.ndimage import distance_transform_edt
 
-from common.grid import INSCRIBED, LETHAL, MAX_DECAY, UNKNOWN, GridSpec, costmap_threshold
-from common.scenario import MapperParams, RobotParams
-from processes.mapper import MapperCore, beam_cells, inflate, lidar_pose
+from zenav.common.grid import INSCRIBED, LETHAL, MAX_DECAY, UNKNOWN, GridSpec, costmap_threshold
+from zenav.common.scenario.params import MapperParams, RobotParams
+from zenav.processes.mapper.shell import MapperCore, beam_cells, inflate, lidar_pose
 
 SAMPLE_STEP = 1e-4  # [cells] brute-force sampling step along each segment
 

@@ -1,4 +1,4 @@
-"""processes/mapper.py: the 3D voxel layer (marking, height band, clearing only by 3D evidence), the
+"""processes/mapper/shell.py: the 3D voxel layer (marking, height band, clearing only by 3D evidence), the
 map and costmap kept in place, and the per-scan cost measurement."""
 
 import math
@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from common.grid import FREE, LETHAL, OCCUPIED, UNKNOWN, GridSpec
-from common.scenario import MapperParams, RobotParams
-from processes.mapper import MapperCore, beam_walk, image_pixels, inflate, mapper_update_cost
+from zenav.common.grid import FREE, LETHAL, OCCUPIED, UNKNOWN, GridSpec
+from zenav.common.scenario.params import MapperParams, RobotParams
+from zenav.processes.mapper.shell import MapperCore, beam_walk, image_pixels, inflate, mapper_update_cost
 
 BAND = (0.05, 0.28)  # [m] floor clearance .. robot top
 MOUNT = (0.0, 0.0, 0.45)  # [m] base_from_lidar3d
@@ -186,8 +186,8 @@ def test_costmap_after_1000_updates_of_a_moving_robot_is_one_inflation_of_the_fi
 
 
 def test_the_height_band_runs_from_the_floor_clearance_to_the_robot_top_when_a_3d_lidar_is_fitted():
-    from common.scenario import load
-    from processes.mapper import height_band
+    from zenav.common.scenario.params import load
+    from zenav.processes.mapper.shell import height_band
 
     assert height_band(load("default")) is None
     sc = load("forks_3d")

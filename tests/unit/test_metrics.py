@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from common.metrics import path_metrics
+from zenav.common.evaluation.metrics import path_metrics
 
 
 def line(x0, y0, x1, y1, n=11):

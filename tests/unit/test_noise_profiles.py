@@ -7,11 +7,11 @@ import math
 
 import numpy as np
 
-from common.config import with_overrides
-from common.geometry import wrap_angle
-from common.noise import WheelOdometry, quantise
-from common.scenario import Noise, load
-from processes.sim import SimCore
+from zenav.common.scenario.config import with_overrides
+from zenav.common.geometry import wrap_angle
+from zenav.processes.sim.noise import WheelOdometry, quantise
+from zenav.common.scenario.params import Noise, load
+from zenav.processes.sim.shell import SimCore
 
 
 def core_with(noise: dict, scenario: str = "study", seed: int = 7) -> SimCore:

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from common.footprint import (GridFootprint, clearances_to_cells, cover_overhang_m, distance_field,
+from zenav.common.footprint import (GridFootprint, clearances_to_cells, cover_overhang_m, distance_field,
                               footprint_clearance_to_boxes, rectangle_corners)
-from common.grid import LETHAL, GridSpec
-from common.scenario import PlannerParams, RobotParams
-from processes.planner import PlannerCore, plan_path
+from zenav.common.grid import LETHAL, GridSpec
+from zenav.common.scenario.params import PlannerParams, RobotParams
+from zenav.processes.planner.shell import PlannerCore, plan_path
 
 ROBOT = RobotParams()
 RES = 0.05

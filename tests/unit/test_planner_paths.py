@@ -1,4 +1,4 @@
-"""processes/planner.py: plans on a synthetic costmap (a wall with a gap) keep the footprint clear,
+"""processes/planner/shell.py: plans on a synthetic costmap (a wall with a gap) keep the footprint clear,
 checked by brute force; PlannerCore's replanning rules; resampling and headings."""
 
 import dataclasses
@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from common.grid import LETHAL, UNKNOWN, GridSpec
-from common.scenario import PlannerParams, RobotParams
-from processes.planner import END_RELAX_M, PlannerCore, plan_path, resample, tangent_yaws
+from zenav.common.grid import LETHAL, UNKNOWN, GridSpec
+from zenav.common.scenario.params import PlannerParams, RobotParams
+from zenav.processes.planner.shell import END_RELAX_M, PlannerCore, plan_path, resample, tangent_yaws
 
 RES = 0.05
 GRID = GridSpec(RES, (0.0, 0.0), 200, 160)  # 10 m x 8 m

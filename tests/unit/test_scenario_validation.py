@@ -7,8 +7,8 @@ import textwrap
 
 import pytest
 
-from common.errors import ConfigError
-from common.scenario import NOISE_PROFILES, builtin_names, load
+from zenav.common.errors import ConfigError
+from zenav.common.scenario.params import NOISE_PROFILES, builtin_names, load
 
 BASE = """
 name = "t"
@@ -128,7 +128,7 @@ def test_every_builtin_is_valid_and_described():
 
 
 def test_the_builtins_have_the_issues_shape():
-    from common.world import solids
+    from zenav.common.scenario.world import solids
 
     long = load("long")
     legs = [long.start[:2]] + [g.pose[:2] for g in long.goals]
@@ -146,7 +146,7 @@ def test_the_builtins_have_the_issues_shape():
 
 
 def test_zenav_run_exits_2_with_one_line_before_any_process_starts(tmp_path, capsys):
-    from processes.supervisor import run
+    from zenav.processes.supervisor.shell import run
 
     out = tmp_path / "run"
     code = run(["--scenario", write(tmp_path, goal="[9.0, 3.0, 0.0]"), "--out", str(out), "--quiet"])

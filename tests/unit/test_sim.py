@@ -1,4 +1,4 @@
-"""processes/sim.py: the differential drive's limits and wheel speeds; SimCore physics and contacts."""
+"""processes/sim/shell.py: the differential drive's limits and wheel speeds; SimCore physics and contacts."""
 
 import dataclasses
 import math
@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from common import scenario as sc
-from common.clock import DT_S
-from common.scenario import RobotParams
-from processes.sim import DiffDrive, SimCore
+from zenav.common.scenario import params as sc
+from zenav.common.protocol.clock import DT_S
+from zenav.common.scenario.params import RobotParams
+from zenav.processes.sim.shell import DiffDrive, SimCore
 
 ZERO_NOISE = {"noise.profile": "none"}
 

@@ -1,9 +1,9 @@
-"""common/topics.py: the static tick schedule."""
+"""common/protocol/topics.py: the static tick schedule."""
 
 import pytest
 
-from common.errors import ConfigError
-from common.topics import (
+from zenav.common.errors import ConfigError
+from zenav.common.protocol.topics import (
     ESTIMATE_MODES,
     PIPELINE_LAG,
     PROCESSES,

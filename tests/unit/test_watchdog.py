@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.clock import DT_S
-from common.scenario import load
-from processes.sim import WATCHDOG_DECEL_SHARE, SimCore, watchdog_command
+from zenav.common.protocol.clock import DT_S
+from zenav.common.scenario.params import load
+from zenav.processes.sim.shell import WATCHDOG_DECEL_SHARE, SimCore, watchdog_command
 
 HALF_WINDOW = 2  # [ticks] central difference over 5 ticks, as in the integration test
 

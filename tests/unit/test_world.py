@@ -1,4 +1,4 @@
-"""common/world.py: the ground-truth grid against the compiled MJCF, forks above and in the LiDAR plane."""
+"""common/scenario/world.py: the ground-truth grid against the compiled MJCF, forks above and in the LiDAR plane."""
 
 import math
 
@@ -6,9 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from common import scenario as sc
-from common.world import OBSTACLE_GROUP, build_model, ground_truth_grid, solids
-from models import SCENARIOS_DIR
+from zenav.common.scenario import params as sc
+from zenav.common.scenario.world import OBSTACLE_GROUP, build_model, ground_truth_grid, solids
+from zenav.models import SCENARIOS_DIR
 
 RES = 0.05
 LIDAR_Z = 0.2

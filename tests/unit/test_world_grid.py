@@ -9,9 +9,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from common.errors import ConfigError
-from common.scenario import load
-from common.world import OBSTACLE_GROUP, build_model, export_grid, ground_truth_grid, reachable_free
+from zenav.common.errors import ConfigError
+from zenav.common.scenario.params import load
+from zenav.common.scenario.world import OBSTACLE_GROUP, build_model, export_grid, ground_truth_grid, reachable_free
 
 RES = 0.05
 
@@ -91,7 +91,7 @@ def test_export_writes_npy_and_pgm(tmp_path):
 
 
 def test_zenav_scenarios_exports_a_grid(tmp_path, capsys):
-    from processes.supervisor import scenarios_command
+    from zenav.processes.supervisor.shell import scenarios_command
 
     assert scenarios_command(["--export-grid", "forks", str(tmp_path / "f.npy")]) == 0
     assert "240 x 160 cells" in capsys.readouterr().out

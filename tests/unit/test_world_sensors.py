@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from common.goals import GoalSequence, goals_visited
-from common.scenario import load
-from common.topics import TOPICS
-from common.world import solids
-from processes.sim import SimCore
+from zenav.common.goals import GoalSequence, goals_visited
+from zenav.common.scenario.params import load
+from zenav.common.protocol.topics import TOPICS
+from zenav.common.scenario.world import solids
+from zenav.processes.sim.shell import SimCore
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -109,8 +109,8 @@ def test_a_touch_after_letting_go_is_a_new_event_and_the_floor_never_is():
 
 def test_camera_renders_or_says_why_not_once():
     code = ("import numpy as np\n"
-            "from common.scenario import load\n"
-            "from processes.sim import SimCore\n"
+            "from zenav.common.scenario.params import load\n"
+            "from zenav.processes.sim.shell import SimCore\n"
             "c = SimCore(load('study', {'noise.profile': 'none', 'sensors.camera': {'width': 64, 'height': 48}}),"
             " np.random.default_rng(0))\n"
             "f = c.sense(True)\n"

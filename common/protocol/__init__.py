@@ -1,0 +1,1 @@
+"""The wire: topic registry and tick schedule, clock, CDR codec, message helpers."""

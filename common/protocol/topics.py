@@ -1,0 +1,136 @@
+"""The one topic registry: key, ROS 2 type, publisher, rate, and the tick schedule built on it.
+
+Rates are expressed in ticks of the 60 Hz clock (`period_ticks`), so what is due at tick k is a
+function of k alone. A topic with `period_ticks=None` is published on change (events, goals) and is
+never waited for tick by tick.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from zenav.common.errors import ConfigError
+
+CLOCK_HZ = 60
+DEFAULT_NAMESPACE = "carter"
+ESTIMATE_MODES = ("ekf", "odom_only", "dead_reckoning")
+PROCESSES = ("sim", "estimator", "mapper", "planner", "controller")
+SUPERVISOR = "supervisor"
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str  # key relative to the robot namespace
+    msgtype: str  # ROS 2 Jazzy type name
+    publisher: str  # the process that publishes it
+    period_ticks: int | None  # None: on change
+    phase: int = 0
+
+    @property
+    def rate_hz(self) -> float | None:
+        return None if self.period_ticks is None else CLOCK_HZ / self.period_ticks
+
+    def due(self, tick: int) -> bool:
+        """True when this topic is published at `tick` (never for on-change topics)."""
+        if self.period_ticks is None or tick < 0:
+            return False
+        return (tick - self.phase) % self.period_ticks == 0
+
+    def key(self, namespace: str = DEFAULT_NAMESPACE) -> str:
+        return f"{namespace}/{self.name}"
+
+
+SCAN_PERIOD = 6  # 10 Hz
+# Streams that change every tick go to Rerun at 10 Hz (the robot's pose at 30 Hz): each log costs
+# ~50 us and more under load, and every tick's values are in the MCAP and the summary anyway.
+LIVE_EVERY_TICKS = SCAN_PERIOD
+POSE_EVERY_TICKS = 2
+# The map and costmap images (whole-grid, ~1.5 ms each) go to Rerun at 2 Hz, with the scan drawn
+# over them; every map is in the mapper's MCAP.
+MAP_IMAGE_EVERY_TICKS = 5 * SCAN_PERIOD
+_TOPICS = [
+    Topic("clock", "rosgraph_msgs/msg/Clock", "sim", 1),
+    Topic("ground_truth/odom", "nav_msgs/msg/Odometry", "sim", 1),
+    Topic("odom", "nav_msgs/msg/Odometry", "sim", 1),
+    Topic("imu", "sensor_msgs/msg/Imu", "sim", 1),
+    Topic("scan", "sensor_msgs/msg/LaserScan", "sim", SCAN_PERIOD),
+    Topic("points", "sensor_msgs/msg/PointCloud2", "sim", SCAN_PERIOD),
+    Topic("camera/image", "sensor_msgs/msg/Image", "sim", SCAN_PERIOD),
+    # JSON in a std_msgs/String: any ROS 2 tool reads it, and new event kinds need no schema change.
+    Topic("events", "std_msgs/msg/String", "sim", None),
+    *(Topic(f"estimate/{m}", "nav_msgs/msg/Odometry", "estimator", 1) for m in ESTIMATE_MODES),
+    Topic("map", "nav_msgs/msg/OccupancyGrid", "mapper", SCAN_PERIOD),
+    Topic("costmap", "nav_msgs/msg/OccupancyGrid", "mapper", SCAN_PERIOD),
+    # map <- odom (the scan-to-map correction of the estimates; Nav2's map -> odom transform): the
+    # planner and controller drive by this composed with estimate/<drive-with>
+    Topic("map_odom", "geometry_msgs/msg/TransformStamped", "mapper", SCAN_PERIOD),
+    Topic("goal_pose", "geometry_msgs/msg/PoseStamped", SUPERVISOR, None),
+    # DESIGN.md lists `plan` as on-change; lockstep needs to know when to wait for it, so the planner
+    # publishes its current plan at the map rate (the same path until it replans), half a period
+    # after each costmap (see PIPELINE_LAG).
+    Topic("plan", "nav_msgs/msg/Path", "planner", SCAN_PERIOD, phase=SCAN_PERIOD // 2),
+    Topic("cmd_vel", "geometry_msgs/msg/TwistStamped", "controller", 1),
+]
+TOPICS: dict[str, Topic] = {t.name: t for t in _TOPICS}
+
+
+def topic(name: str) -> Topic:
+    try:
+        return TOPICS[name]
+    except KeyError:
+        raise ConfigError(f"unknown topic {name!r}; known: {', '.join(TOPICS)}") from None
+
+
+def published_by(process: str) -> list[Topic]:
+    return [t for t in _TOPICS if t.publisher == process]
+
+
+# The planner uses the costmap of 3 ticks ago and the controller the plan of 3 ticks ago (50 ms
+# each, about what a real robot's planning stack adds): the mapper and planner then work beside the
+# sim -> estimator -> controller loop instead of inside it, and the schedule stays static.
+PIPELINE_LAG = SCAN_PERIOD // 2
+
+
+@dataclass(frozen=True)
+class Input:
+    """One input of a process: `topic` stamped at tick k - lag is due when the topic is due then."""
+
+    topic: str
+    lag: int = 0
+    latched: bool = False  # on-change input needed once before the first tick, then kept
+
+
+def inputs_of(process: str, drive_with: str = "ekf", points: bool = False) -> list[Input]:
+    """The static schedule: what `process` must hold before it handles a tick. `points`: a 3D
+    LiDAR is fitted (the sim publishes `points`), so the mapper waits for it too."""
+    if drive_with not in ESTIMATE_MODES:
+        raise ConfigError(f"--drive-with {drive_with!r}: expected one of {', '.join(ESTIMATE_MODES)}")
+    estimate = f"estimate/{drive_with}"
+    lag = PIPELINE_LAG
+    table = {
+        "sim": [Input("cmd_vel")],
+        # cmd_vel of tick k-1 is what the robot executed between k-1 and k (dead reckoning).
+        "estimator": [Input("clock"), Input("odom"), Input("imu"), Input("cmd_vel", lag=1)],
+        "mapper": [Input("clock"), Input("scan"), Input(estimate)] + ([Input("points")] if points else []),
+        "planner": [Input("clock"), Input("costmap", lag=lag), Input("map_odom", lag=lag), Input(estimate),
+                    Input("goal_pose", latched=True)],
+        # scan (and points): the controller's collision guard
+        "controller": [Input("clock"), Input(estimate), Input("plan", lag=lag), Input("map_odom", lag=lag),
+                       Input("goal_pose", latched=True), Input("scan")]
+        + ([Input("points")] if points else []),
+    }
+    if process not in table:
+        raise ConfigError(f"unknown process {process!r}; known: {', '.join(table)}")
+    return table[process]
+
+
+def due_inputs(inputs: list[Input], tick: int, since: int = 0) -> list[str]:
+    """Names of the scheduled (non-latched) inputs that must be held before handling `tick`, for a
+    process that joined at tick `since` (inputs stamped before it joined cannot be waited for)."""
+    return [i.topic for i in inputs
+            if not i.latched and tick - i.lag >= since and TOPICS[i.topic].due(tick - i.lag)]
+
+
+def runs_at(process: str, tick: int) -> bool:
+    """A process handles tick k when one of its scheduled outputs is due at k."""
+    return any(t.due(tick) for t in published_by(process))

@@ -1,0 +1,1 @@
+"""What runs a process: the bus, its inbox and outbox, flags, signals, the tick loop."""

@@ -1,0 +1,1 @@
+"""Scenario files: the parameter dataclasses, loading and validation, the generated world."""

@@ -1,0 +1,429 @@
+"""Scenarios as data: a TOML file (built-in name or path) -> a validated, frozen Scenario.
+
+Everything a run depends on lives here: the warehouse layout, the robot's start and goals, the
+sensors, the noise, and each process's parameters with their defaults. The MJCF world is generated
+from it (common/scenario/world.py); nobody hand-edits XML to make a new layout.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from zenav.common.scenario.config import from_dict, with_overrides
+from zenav.common.errors import ConfigError
+from zenav.models import SCENARIOS_DIR
+
+
+# ---- robot (DESIGN.md, from the study's parameters) -------------------------------------------
+@dataclass(frozen=True)
+class RobotParams:
+    wheel_separation_m: float = 0.413
+    wheel_radius_m: float = 0.14
+    max_linear_speed_mps: float = 2.0
+    max_angular_speed_radps: float = 3.0
+    max_linear_accel_mps2: float = 2.0
+    max_linear_decel_mps2: float = 2.0
+    max_angular_accel_radps2: float = 2.68
+    length_m: float = 0.730
+    width_m: float = 0.499
+    height_m: float = 0.280
+    mass_kg: float = 53.0
+    cmd_timeout_s: float = 0.5  # [s] sim time without a fresh cmd_vel before the watchdog brakes
+
+    @property
+    def inscribed_radius_m(self) -> float:
+        return self.width_m / 2.0
+
+    @property
+    def circumscribed_radius_m(self) -> float:
+        return math.hypot(self.length_m / 2.0, self.width_m / 2.0)
+
+
+# ---- world --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Box:
+    """A static box obstacle standing on the floor: shelving row, pallet stack, wall piece."""
+
+    center: tuple[float, float]
+    size: tuple[float, float]  # [m] along x, y before yaw
+    height_m: float = 2.0
+    yaw_deg: float = 0.0
+
+
+@dataclass(frozen=True)
+class Forklift:
+    pose: tuple[float, float, float]  # x [m], y [m], yaw [deg]; forks point along +x of the pose
+    fork_height_m: float = 0.17  # [m] underside of the forks above the floor
+
+
+@dataclass(frozen=True)
+class World:
+    size_m: tuple[float, float]  # [m] the floor spans [0, x] x [0, y], walled around
+    wall_height_m: float = 2.5
+    shelves: tuple[Box, ...] = ()
+    pallets: tuple[Box, ...] = ()
+    boxes: tuple[Box, ...] = ()
+    forklifts: tuple[Forklift, ...] = ()
+
+
+# ---- sensors and noise --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Lidar2D:
+    beams: int = 271
+    fov_deg: float = 270.0
+    range_min_m: float = 0.1
+    range_max_m: float = 20.0
+    mount_xyz_m: tuple[float, float, float] = (0.30, 0.0, 0.20)  # base_from_lidar
+
+
+@dataclass(frozen=True)
+class Lidar3D:
+    """A spinning multi-ring LiDAR (the Nova Carter's Hesai XT32 is 32 rings, -16..+15 deg),
+    published as `points` at the scan rate. Rays see obstacles (geom group 1), not the floor: the
+    cloud needs no ground removal downstream."""
+
+    rings: int = 32
+    vertical_fov_deg: tuple[float, float] = (-16.0, 15.0)  # [deg] lowest and highest ring
+    horizontal_samples: int = 360  # per ring, over 360 deg
+    range_min_m: float = 0.1
+    range_max_m: float = 20.0
+    mount_xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.45)  # base_from_lidar3d, on a mast
+
+
+@dataclass(frozen=True)
+class Camera:
+    """The front camera (models/carter.xml `front`), rendered offscreen at the scan rate (10 Hz)."""
+
+    width: int = 320
+    height: int = 240
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """What is fitted: the 2D LiDAR always; a 3D LiDAR and a camera only when their table is given."""
+
+    lidar2d: Lidar2D = field(default_factory=Lidar2D)
+    lidar3d: Lidar3D | None = None
+    camera: Camera | None = None
+
+
+# Each profile's parameter values; a scenario's [noise] table overrides any of them.
+NOISE_PROFILES: dict[str, dict[str, object]] = {
+    "none": dict(
+        odom_from="encoders", encoder_counts_per_rev=0, encoder_sigma_rad=0.0,
+        wheel_radius_error_left=0.0, wheel_radius_error_right=0.0, slip_turn_fraction=0.0,
+        slip_turn_sigma=0.0, odom_xy_sigma_m=0.0, odom_yaw_sigma_rad=0.0, odom_v_sigma_mps=0.0,
+        odom_w_sigma_radps=0.0, gyro_sigma_radps=0.0, gyro_bias_radps=0.0, gyro_bias_walk_radps_sqrt_s=0.0,
+        accel_sigma_mps2=0.0, accel_bias_mps2=0.0, accel_bias_walk_mps2_sqrt_s=0.0,
+        lidar_range_sigma_m=0.0, lidar_dropout_prob=0.0),
+    # The study's simulation: white noise on the odometry pose and twist (its odometry-only errors,
+    # mean 0.067 m / RMS 0.077 m in position and RMS 0.020 rad in heading, are what sigma 0.05 m per
+    # axis and 0.02 rad give), white gyro and accelerometer noise, a clean LiDAR.
+    "study": dict(
+        odom_from="ground_truth", encoder_counts_per_rev=0, encoder_sigma_rad=0.0,
+        wheel_radius_error_left=0.0, wheel_radius_error_right=0.0, slip_turn_fraction=0.0,
+        slip_turn_sigma=0.0, odom_xy_sigma_m=0.05, odom_yaw_sigma_rad=0.02, odom_v_sigma_mps=0.02,
+        odom_w_sigma_radps=0.02, gyro_sigma_radps=0.01, gyro_bias_radps=0.0, gyro_bias_walk_radps_sqrt_s=0.0,
+        accel_sigma_mps2=0.05, accel_bias_mps2=0.0, accel_bias_walk_mps2_sqrt_s=0.0,
+        lidar_range_sigma_m=0.0, lidar_dropout_prob=0.0),
+    # What a calibrated AMR's wheel odometry and a MEMS IMU do: 4096-count encoders, wheel radii off
+    # by 0.05 % either way (0.1 % left-right: what UMBmark calibration leaves), yaw over-reported by
+    # 1 % in turns (scrub), a gyro bias of 0.001 rad/s that random-walks, a biased accelerometer,
+    # and a LiDAR with 1 cm range noise and 1 % dropouts.
+    "realistic": dict(
+        odom_from="encoders", encoder_counts_per_rev=4096, encoder_sigma_rad=0.0,
+        wheel_radius_error_left=0.0005, wheel_radius_error_right=-0.0005, slip_turn_fraction=0.01,
+        slip_turn_sigma=0.005, odom_xy_sigma_m=0.0, odom_yaw_sigma_rad=0.0, odom_v_sigma_mps=0.0,
+        odom_w_sigma_radps=0.0, gyro_sigma_radps=0.01, gyro_bias_radps=0.001,
+        gyro_bias_walk_radps_sqrt_s=1e-4, accel_sigma_mps2=0.05, accel_bias_mps2=0.02,
+        accel_bias_walk_mps2_sqrt_s=1e-3, lidar_range_sigma_m=0.01, lidar_dropout_prob=0.01),
+}
+DEFAULT_NOISE_PROFILE = "realistic"
+
+
+@dataclass(frozen=True)
+class Noise:
+    """Sensor noise by profile (NOISE_PROFILES); every parameter left out takes the profile's value.
+
+    The models are in processes/sim/noise.py. Sigmas are 1 sigma; `_walk_..._sqrt_s` are random-walk
+    densities (the bias spreads by that times sqrt(seconds))."""
+
+    profile: str = DEFAULT_NOISE_PROFILE  # study | realistic | none
+    odom_from: str | None = None  # encoders: dead-reckoned wheels; ground_truth: true pose + white noise
+    encoder_counts_per_rev: int | None = None  # 0 = exact angles
+    encoder_sigma_rad: float | None = None  # [rad] white, per tick per wheel increment
+    wheel_radius_error_left: float | None = None  # fraction: the wheel is R (1 + e); all else assumes R
+    wheel_radius_error_right: float | None = None
+    slip_turn_fraction: float | None = None  # fraction of the yaw increment over-reported
+    slip_turn_sigma: float | None = None  # its white part, per tick
+    odom_xy_sigma_m: float | None = None  # [m] ground_truth odometry only
+    odom_yaw_sigma_rad: float | None = None
+    odom_v_sigma_mps: float | None = None
+    odom_w_sigma_radps: float | None = None
+    gyro_sigma_radps: float | None = None
+    gyro_bias_radps: float | None = None  # [rad/s] initial bias, every axis
+    gyro_bias_walk_radps_sqrt_s: float | None = None  # [rad/s/sqrt(s)]
+    accel_sigma_mps2: float | None = None
+    accel_bias_mps2: float | None = None  # [m/s^2] initial bias, every axis
+    accel_bias_walk_mps2_sqrt_s: float | None = None
+    lidar_range_sigma_m: float | None = None  # [m] 2D and 3D LiDAR
+    lidar_dropout_prob: float | None = None  # per beam
+
+    def __post_init__(self):
+        if self.profile not in NOISE_PROFILES:
+            raise ValueError(f"profile: expected one of {', '.join(NOISE_PROFILES)}, got {self.profile!r}")
+        for name, value in NOISE_PROFILES[self.profile].items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
+
+
+# ---- process parameters -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class EkfParams:
+    """The EKF over [x, y, yaw, v, w, b_g] (processes/estimator/shell.py).
+
+    Process noise: continuous white-noise densities (the discrete Q of a step is density * dt).
+    Measurement noise: 1 sigma. Defaults tuned so the EKF's average NEES against ground truth lies in
+    its 95 % band on the built-in scenarios (tests/unit/test_ekf.py, `zenav compare`)."""
+
+    odom_mode: str = "velocity"  # velocity: fuse odometry's (v, w); pose: also its (x, y, yaw), as the study
+    q_xy_m2ps: float = 1e-6  # [m^2/s] pose random walk beyond the rates: the unicycle's idealisation
+    q_xy_per_m_m2pm: float = 1e-4  # [m^2/m] and per metre driven: wheel slip, radius errors
+    q_yaw_rad2ps: float = 1e-6  # [rad^2/s]
+    q_v_m2ps3: float = 4.0  # [m^2/s^3] acceleration as white noise (robot: up to 2 m/s^2)
+    q_w_rad2ps3: float = 4.0  # [rad^2/s^3]
+    q_bias_rad2ps3: float = 1e-8  # [rad^2/s^3] gyro bias random walk (realistic: (1e-4 rad/s/sqrt(s))^2)
+    odom_xy_sigma_m: float = 0.05  # [m] pose mode only
+    odom_yaw_sigma_rad: float = 0.02  # [rad] pose mode only
+    odom_v_sigma_mps: float = 0.02  # [m/s]
+    # odometry's yaw rate lags the chassis and under-reports turns (scrub, slip): it is trusted far
+    # less than the gyro, and less the faster the robot turns
+    odom_w_sigma_radps: float = 0.1  # [rad/s]
+    # [rad/s] with both encoders still (v = w = 0 exactly): the chassis is not turning; 0: off
+    odom_w_sigma_at_rest_radps: float = 0.002
+    odom_w_sigma_per_radps: float = 0.5  # yaw-rate error per unit yaw rate
+    odom_w_sigma_per_mps: float = 0.1  # [rad/m] per unit speed (unequal wheel radii); at rest it is exact
+    gyro_sigma_radps: float = 0.01  # [rad/s]
+    init_xy_sigma_m: float = 0.002  # the start pose is known
+    init_yaw_sigma_rad: float = 0.005
+    init_v_sigma_mps: float = 0.01  # the robot starts at rest
+    init_w_sigma_radps: float = 0.01
+    init_bias_sigma_radps: float = 0.002  # [rad/s] a MEMS gyro's turn-on bias
+    gate_probability: float = 0.9999  # an innovation less likely than this under S is an outlier
+    silent_after_s: float = 0.25  # [s] without a fused measurement before a sensor is flagged silent
+
+
+@dataclass(frozen=True)
+class MapperParams:
+    resolution_m: float = 0.05
+    l_hit: float = 0.85  # log-odds added at a beam end
+    l_miss: float = -0.4  # log-odds added along a beam
+    l_min: float = -2.0
+    l_max: float = 3.5
+    occupied_threshold: float = 0.65  # probability above which a cell is lethal
+    inflation_radius_m: float = 0.9
+    cost_scaling: float = 5.0  # [1/m] exp decay of cost beyond the inscribed radius
+    # [m] a return's end point is pushed this far on along its ray, so a hit on a face marks the
+    # cell behind the face (the obstacle's), not the free one in front; half a cell
+    hit_offset_m: float = 0.025
+    floor_clearance_m: float = 0.05  # [m] 3D returns below this height are the floor: ignored
+    # [m] 3D returns up to this far above the robot's top still mark (the chassis pitches, the
+    # sensor is noisy, and a surface just above the top is the face of what the robot would hit)
+    top_margin_m: float = 0.05
+    voxel_height_m: float = 0.05  # [m] height of one slice of the 3D voxel layer
+    points_max_range_m: float = 5.0  # [m] 3D returns farther than this (horizontally) are not used
+    # scan-to-map matching (processes/mapper/shell.py MapperCore._matched): each scan's pose is searched
+    # within these windows of the estimate plus the correction so far; match_window_m = 0: off
+    match_window_m: float = 0.06
+    match_window_rad: float = 0.01
+    match_max_returns: int = 120  # returns scored, evenly picked
+    match_min_returns: int = 30  # fewer returns than this: no matching
+    match_min_support: float = 0.3  # share of returns that must land on known obstacles
+    # prior on the move: at a move of one window, this share of a full score per scored return
+    match_prior_weight: float = 0.1
+    match_gain: float = 0.5  # share of each scan's best fit taken into the correction
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    """OMPL (or grid A*) over the costmap with the rotated rectangular footprint."""
+
+    PLANNERS = ("rrtconnect", "rrtstar", "informedrrtstar", "bitstar", "astar")
+    MOTION_MODELS = ("se2", "reeds_shepp", "dubins")
+
+    planner: str = "rrtconnect"  # one of PLANNERS (rrtstar, bitstar: optimise ClearanceObjective); astar: the study's grid baseline
+    motion_model: str = "se2"  # se2: turns on the spot (Nova Carter); reeds_shepp, dubins: turning radius
+    turning_radius_m: float = 0.8  # [m] reeds_shepp and dubins only
+    clearance_m: float = 0.15  # [m] the footprint never plans closer than this to a lethal cell
+    preferred_clearance_m: float = 0.35  # [m] tried first; clearance_m only where no such path exists
+    blocked_clearance_m: float = 0.05  # [m] the rest of the plan closer than this on a new costmap: replan
+    # the optimising planners' objective: each motion costs its length times
+    # 1 + clearance_cost_weight * exp(-(clearance - clearance_m) / clearance_cost_scale_m) at its
+    # midpoint, so a path pays for running close to obstacles; 0: path length alone
+    clearance_cost_weight: float = 2.0
+    clearance_cost_scale_m: float = 0.2
+    replan_off_plan_m: float = 0.3  # [m] the estimate this far from the plan: replan
+    check_budget: int = 20000  # validity checks one query may spend (deterministic stop; optimising planners use all)
+    solve_time_s: float = 3.0  # [s] wall-clock cap on one query (a safety net; check_budget normally ends it)
+    simplify: bool = True  # vertex reduction (and, for reeds_shepp and dubins, B-spline smoothing) after the planner
+    waypoint_spacing_m: float = 0.1
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Regulated pure pursuit (Nav2's RPP) with a collision guard on the scan (and 3D points)."""
+
+    cruise_speed_mps: float = 0.8
+    lookahead_m: float = 0.35  # [m] shortest lookahead; it grows with speed up to max_lookahead_m
+    lookahead_time_s: float = 0.6  # [s] lookahead = clip(|v| * lookahead_time_s, lookahead_m, max_lookahead_m)
+    max_lookahead_m: float = 0.8
+    rotate_in_place_rad: float = 0.5  # heading error to the carrot above which the robot turns on the spot
+    regulated_min_radius_m: float = 0.9  # [m] curves tighter than this are driven proportionally slower
+    min_regulated_speed_mps: float = 0.15  # floor of curvature and proximity regulation
+    proximity_clearance_m: float = 0.30  # [m] plan clearance below which speed scales down with it
+    approach_distance_m: float = 0.5  # [m] to the goal (or a stop point), speed scales down with distance
+    corner_stop_rad: float = 0.3  # [rad] a plan corner sharper than this is a stop point: stop, turn, go on
+    min_approach_speed_mps: float = 0.04
+    goal_tolerance_m: float = 0.05
+    goal_yaw_tolerance_rad: float = 0.05
+    heading_gain: float = 2.5
+    guard_margin_m: float = 0.05  # [m] the collision guard's footprint grows by this on every side
+    guard_stop_gap_m: float = 0.10  # [m] the guard stops this far short of the first return on the arc
+    guard_horizon_m: float = 2.0  # [m] of commanded arc the guard looks along
+
+
+@dataclass(frozen=True)
+class Goal:
+    pose: tuple[float, float, float]  # x [m], y [m], yaw [deg]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    world: World
+    start: tuple[float, float, float]  # x [m], y [m], yaw [deg]
+    goals: tuple[Goal, ...]
+    description: str = ""
+    seed: int = 0
+    time_limit_s: float = 120.0
+    goal_reached_m: float = 0.25  # [m] ground truth within this of the goal counts as reached
+    # [m] an intermediate goal is passed once the drive estimate is this close (common/goals.py)
+    waypoint_radius_m: float = 0.2  # below goal_reached_m: passing a goal counts as reaching it
+    robot: RobotParams = field(default_factory=RobotParams)
+    sensors: Sensors = field(default_factory=Sensors)
+    noise: Noise = field(default_factory=Noise)
+    ekf: EkfParams = field(default_factory=EkfParams)
+    mapper: MapperParams = field(default_factory=MapperParams)
+    planner: PlannerParams = field(default_factory=PlannerParams)
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    source: str = ""  # the file it came from (filled by load)
+
+    @property
+    def start_pose(self) -> tuple[float, float, float]:
+        return self.start[0], self.start[1], math.radians(self.start[2])
+
+    @property
+    def goal_poses(self) -> list[tuple[float, float, float]]:
+        return [(g.pose[0], g.pose[1], math.radians(g.pose[2])) for g in self.goals]
+
+
+def builtin_names() -> list[str]:
+    return sorted(p.stem for p in SCENARIOS_DIR.glob("*.toml"))
+
+
+def resolve_path(name_or_path: str) -> Path:
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise ConfigError(f"scenario file {p} does not exist")
+        return p
+    builtin = SCENARIOS_DIR / f"{name_or_path}.toml"
+    if not builtin.is_file():
+        raise ConfigError(f"unknown scenario {name_or_path!r}; built-ins: {', '.join(builtin_names())} "
+                          "(or give a path to a .toml file)")
+    return builtin
+
+
+def load(name_or_path: str, overrides: dict[str, object] | None = None) -> Scenario:
+    """Load and validate a scenario; ConfigError (one line, naming file and key) when it is wrong."""
+    path = resolve_path(name_or_path)
+    where = path.name
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{where}: not valid TOML: {exc}") from None
+    data.pop("source", None)
+    overrides = dict(overrides or {})
+    noise = data.get("noise")
+    if "noise.profile" in overrides:
+        # the profile fills the parameters left out, so it is chosen before the table is built
+        if not isinstance(noise, dict):
+            noise = data["noise"] = {}
+        noise["profile"] = overrides.pop("noise.profile")
+    profile = noise.get("profile", DEFAULT_NOISE_PROFILE) if isinstance(noise, dict) else DEFAULT_NOISE_PROFILE
+    if not isinstance(profile, str) or profile not in NOISE_PROFILES:
+        raise ConfigError(f"{where}: noise.profile: expected one of {', '.join(NOISE_PROFILES)}, got {profile!r}")
+    scenario = from_dict(Scenario, data, where)
+    if overrides:
+        scenario = with_overrides(scenario, overrides, "--set")
+    scenario = with_overrides(scenario, {"source": str(path.resolve())}, where)
+    validate(scenario, where)
+    return scenario
+
+
+def validate(s: Scenario, where: str) -> None:
+    """Checks beyond types: sizes and choices, start and goals on the floor, not inside obstacles,
+    and each goal reachable from the one before (common/scenario/world.py reachable)."""
+    from zenav.common.scenario.world import obstacle_footprints, point_in_obstacles, unreachable_goal  # world imports us
+
+    sx, sy = s.world.size_m
+    if sx <= 0 or sy <= 0:
+        raise ConfigError(f"{where}: world.size_m: expected two positive numbers, got {s.world.size_m}")
+    if not s.goals:
+        raise ConfigError(f"{where}: goals: expected at least one [[goals]] entry")
+    if s.time_limit_s <= 0:
+        raise ConfigError(f"{where}: time_limit_s: expected a positive number, got {s.time_limit_s}")
+    if s.ekf.odom_mode not in ("velocity", "pose"):
+        raise ConfigError(f"{where}: ekf.odom_mode: expected velocity or pose, got {s.ekf.odom_mode!r}")
+    if s.planner.planner not in PlannerParams.PLANNERS:
+        raise ConfigError(f"{where}: planner.planner: expected {', '.join(PlannerParams.PLANNERS)}, "
+                          f"got {s.planner.planner!r}")
+    if s.planner.motion_model not in PlannerParams.MOTION_MODELS:
+        raise ConfigError(f"{where}: planner.motion_model: expected "
+                          f"{', '.join(PlannerParams.MOTION_MODELS)}, got {s.planner.motion_model!r}")
+    if s.noise.odom_from not in ("encoders", "ground_truth"):
+        raise ConfigError(f"{where}: noise.odom_from: expected encoders or ground_truth, got {s.noise.odom_from!r}")
+    if not 0.0 <= s.noise.lidar_dropout_prob < 1.0:
+        raise ConfigError(f"{where}: noise.lidar_dropout_prob: expected 0 <= p < 1, got {s.noise.lidar_dropout_prob}")
+    negative = [k for k in ("encoder_counts_per_rev", "encoder_sigma_rad", "slip_turn_sigma", "odom_xy_sigma_m",
+                            "odom_yaw_sigma_rad", "odom_v_sigma_mps", "odom_w_sigma_radps", "gyro_sigma_radps",
+                            "gyro_bias_walk_radps_sqrt_s", "accel_sigma_mps2", "accel_bias_walk_mps2_sqrt_s",
+                            "lidar_range_sigma_m") if getattr(s.noise, k) < 0]
+    if negative:
+        raise ConfigError(f"{where}: noise.{negative[0]}: expected a number >= 0, got {getattr(s.noise, negative[0])}")
+    l3 = s.sensors.lidar3d
+    if l3 is not None and (l3.rings < 1 or l3.horizontal_samples < 1 or l3.vertical_fov_deg[0] > l3.vertical_fov_deg[1]):
+        raise ConfigError(f"{where}: sensors.lidar3d: expected rings >= 1, horizontal_samples >= 1 and "
+                          f"vertical_fov_deg [low, high], got {l3.rings}, {l3.horizontal_samples}, {l3.vertical_fov_deg}")
+    cam = s.sensors.camera
+    if cam is not None and not (16 <= cam.width <= 640 and 16 <= cam.height <= 480):
+        raise ConfigError(f"{where}: sensors.camera: expected 16..640 x 16..480 pixels, got {cam.width} x {cam.height}")
+    footprints = obstacle_footprints(s)
+    margin = s.robot.inscribed_radius_m
+    named = [("start", s.start)] + [(f"goals[{i}].pose", g.pose) for i, g in enumerate(s.goals)]
+    for key, (x, y, _) in named:
+        if not (margin <= x <= sx - margin and margin <= y <= sy - margin):
+            raise ConfigError(f"{where}: {key}: ({x}, {y}) is off the map; expected within "
+                              f"[{margin:.2f}, {sx - margin:.2f}] x [{margin:.2f}, {sy - margin:.2f}]")
+        hit = point_in_obstacles(footprints, x, y, margin)
+        if hit:
+            raise ConfigError(f"{where}: {key}: ({x}, {y}) is inside or within {margin:.2f} m of {hit}; "
+                              "expected a pose in free space")
+    i = unreachable_goal(s)
+    if i is not None:
+        before = "start" if i == 0 else f"goals[{i - 1}]"
+        raise ConfigError(f"{where}: goals[{i}].pose: {s.goals[i].pose[:2]} cannot be reached from {before} "
+                          f"by a robot of {2 * margin:.2f} m width; expected a goal connected by free floor")

@@ -1,0 +1,3 @@
+from zenav.processes.supervisor.shell import cli
+
+raise SystemExit(cli())

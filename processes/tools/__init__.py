@@ -1,0 +1,1 @@
+"""The tools behind `zenav compare`, `replay`, `diff` and `bench`."""
