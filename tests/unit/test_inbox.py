@@ -11,7 +11,8 @@ import pytest
 from zenav.common.protocol import messages
 from zenav.common.protocol.clock import tick_to_ns
 from zenav.common.protocol.codec import decode, encode, peek_stamp_ns
-from zenav.common.runtime.node import Inbox, RateLimitedLog
+from zenav.common.runtime.inbox import Inbox
+from zenav.common.runtime.logs import RateLimitedLog
 from zenav.common.protocol.topics import PROCESSES, TOPICS, inputs_of
 from tests.samples import sample
 

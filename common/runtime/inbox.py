@@ -1,0 +1,225 @@
+"""The tick inbox: inputs held by the tick that consumes them, fed by zenoh callbacks.
+
+Callbacks decode and check only; garbage is counted, logged (rate-limited) and dropped. The main
+thread takes a tick once it holds every input the schedule says is due (lockstep), or the newest
+inputs on each clock (realtime)."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from zenav.common.errors import CodecError, MessageRejected
+from zenav.common.protocol import codec, messages
+from zenav.common.protocol.clock import ns_to_tick
+from zenav.common.protocol.codec import decode
+from zenav.common.protocol.topics import TOPICS, Input, due_inputs, runs_at
+from zenav.common.runtime.logs import RateLimitedLog
+
+FUTURE_WINDOW_TICKS = 600  # a stamp this far ahead of the tick being handled is bogus
+GIVE_UP_AFTER_S = 5.0  # [s] wall: an overtaken tick is handled without what is still missing
+# a payload longer than this that repeats the previous one but for its stamp is not decoded again
+REPEAT_MIN_BYTES = 256
+
+
+class Inbox:
+    """Holds decoded inputs by the tick that consumes them; thread-safe, fed by zenoh callbacks."""
+
+    def __init__(self, process: str, inputs: list[Input], realtime: bool, drops: RateLimitedLog):
+        self.process, self.inputs, self.realtime, self.drops = process, inputs, realtime, drops
+        self._by_topic: dict[str, list[Input]] = {}
+        for i in inputs:
+            self._by_topic.setdefault(i.topic, []).append(i)
+        self._cv = threading.Condition()
+        self._held: dict[tuple[str, int], object] = {}
+        self._latched: dict[str, object] = {}
+        self._latest: dict[str, tuple[int, object]] = {}
+        self.first_tick: int | None = None  # the tick this process joined at (its first clock)
+        self._newest_clock = -1
+        self._waiting_since: tuple[int, float] = (-1, 0.0)
+        self.next_tick = 0  # every tick below this one is handled
+        self.last_handled = -1
+        self._resend = False
+        self._want: tuple | None = None  # (tick, names, latched names) take() waits for
+
+    def callback(self, topic_name: str):
+        msgtype = TOPICS[topic_name].msgtype
+        specs = self._by_topic[topic_name]
+        # the plan and the costmap come again and again with only the stamp changed: such a
+        # payload is not decoded (nor checked) again, the previous message is re-stamped
+        repeats = topic_name != "clock"
+        last: list = [None, None]  # payload after the stamp, and its message
+
+        def on_payload(raw: bytes) -> None:
+            peeked = codec.peek_stamp_ns(raw)
+            if peeked is not None and not self._wanted(topic_name, specs, ns_to_tick(peeked)):
+                return  # lockstep: a tick this process does not handle (mapper, planner: 5 in 6)
+            cacheable = repeats and peeked is not None and len(raw) > REPEAT_MIN_BYTES
+            try:
+                if cacheable and raw[12:] == last[0]:
+                    msg = messages.restamped(last[1], peeked)
+                else:
+                    msg = decode(raw, msgtype)
+                    bad = messages.non_finite_field(msg, msgtype)
+                    if bad:
+                        self.drops.drop(topic_name, f"non-finite {bad}")
+                        return
+                    if cacheable:
+                        last[0], last[1] = raw[12:], msg
+                tick = ns_to_tick(messages.stamp_ns(msg))
+            except (CodecError, MessageRejected, AttributeError, TypeError) as exc:
+                self.drops.drop(topic_name, str(exc))
+                return
+            self._store(topic_name, specs, tick, msg)
+
+        return on_payload
+
+    def _wanted(self, topic_name: str, specs: list[Input], tick: int) -> bool:
+        """False only for a lockstep input, on its schedule, that no tick still to be handled takes
+        (read without the lock: next_tick only grows, so a stale value only keeps more)."""
+        if self.realtime or topic_name == "clock" or specs[0].latched or not TOPICS[topic_name].due(tick):
+            return True  # off-schedule stamps go on to be counted as drops
+        if self.first_tick is not None and tick > self.next_tick + FUTURE_WINDOW_TICKS:
+            return True  # bogus: counted as a drop once decoded
+        return any(self._takes(tick + s.lag) for s in specs)
+
+    def _takes(self, k: int) -> bool:
+        """Tick k is one this process handles and has not handled yet (it may not have joined)."""
+        return (self.first_tick is None or k >= self.next_tick) and runs_at(self.process, k)
+
+    def _store(self, topic_name: str, specs: list[Input], tick: int, msg) -> None:
+        with self._cv:
+            if specs[0].latched:
+                self._latched[topic_name] = msg
+                self._cv.notify_all()  # rare (goals); and take_latest waits on it too
+                return
+            if self.realtime:
+                self._store_newest(topic_name, tick, msg)
+                return
+            if not TOPICS[topic_name].due(tick):
+                self.drops.drop(topic_name, f"stamp of tick {tick} is off its schedule")
+                return
+            joined = False
+            if self.first_tick is None and topic_name == "clock":
+                # the first clock fixes where this process joins the run: 0 at a fresh start, the
+                # current tick after a restart (the sim re-sends the tick it is waiting on)
+                self.first_tick = self.next_tick = tick
+                joined = True
+            base = self.next_tick if self.first_tick is not None else tick
+            if tick > base + FUTURE_WINDOW_TICKS:
+                self.drops.drop(topic_name, f"stamp of tick {tick} is from the future (handling {base})")
+                return
+            repeated = topic_name == "clock" and tick <= self._newest_clock
+            if topic_name == "clock":
+                self._newest_clock = max(self._newest_clock, tick)
+            if repeated and self.last_handled >= 0:
+                # the sim re-sent a tick: someone is still waiting, maybe on our last output (a
+                # lagged one too); re-sending it is harmless, receivers keep the first copy
+                self._resend = True
+            for spec in specs:
+                k = tick + spec.lag
+                if self._takes(k):
+                    # first valid message wins: a re-send is identical, a late forgery is ignored
+                    self._held.setdefault((topic_name, k), msg)
+            # the main thread is woken only when the tick it waits for is complete (or it waits to
+            # join): not once per input, each wake-up costs a GIL hand-over
+            if joined or self._complete(self._want):
+                self._cv.notify_all()
+
+    def _store_newest(self, topic_name: str, tick: int, msg) -> None:
+        """Realtime: keep the newest message per topic; one stamped far ahead of the newest clock
+        (or of the tick the owner said it is at) is bogus (call with the lock)."""
+        if topic_name == "clock":
+            self._newest_clock = max(self._newest_clock, tick)
+        elif self._newest_clock >= 0 and tick > self._newest_clock + FUTURE_WINDOW_TICKS:
+            self.drops.drop(topic_name, f"stamp of tick {tick} is from the future (at {self._newest_clock})")
+            return
+        if tick >= self._latest.get(topic_name, (-1,))[0]:
+            self._latest[topic_name] = (tick, msg)
+            self._cv.notify_all()
+
+    def start_at(self, tick: int) -> None:
+        """Join at `tick` without waiting for a clock: the sim, which owns the clock."""
+        with self._cv:
+            self.first_tick = self.next_tick = tick
+            self._cv.notify_all()
+
+    def at_tick(self, tick: int) -> None:
+        """Realtime, for the clock's owner: the tick it is at, which stamps from the future are
+        judged against."""
+        with self._cv:
+            self._newest_clock = max(self._newest_clock, tick)
+
+    def newest(self, topic_name: str) -> tuple[int, object] | None:
+        """Realtime: the newest valid message of a topic and its tick, or None before the first."""
+        with self._cv:
+            return self._latest.get(topic_name)
+
+    def _complete(self, want) -> bool:
+        """Every input of want = (tick, scheduled names, latched names) held (call with the lock)."""
+        if want is None:
+            return False
+        tick, needed, latched = want
+        return all((n, tick) in self._held for n in needed) and all(n in self._latched for n in latched)
+
+    def wait_first_tick(self, timeout_s: float) -> int | None:
+        with self._cv:
+            self._cv.wait_for(lambda: self.first_tick is not None, timeout_s)
+            return self.first_tick
+
+    def take(self, tick: int, timeout_s: float) -> dict | None:
+        """The inputs of `tick` once all are held (lockstep), else None after `timeout_s`.
+
+        When the sim has already moved past `tick` (it gave up waiting, so a producer died) and the
+        inputs have been incomplete for GIVE_UP_AFTER_S, the tick is handed over with what is held
+        and the missing names under "_missing": a dead producer never stalls its consumers.
+        """
+        needed = due_inputs(self.inputs, tick, since=self.first_tick or 0)
+        latched = [i.topic for i in self.inputs if i.latched]
+        with self._cv:
+            if self._waiting_since[0] != tick:
+                self._waiting_since = (tick, time.monotonic())
+            want = self._want = (tick, needed, latched)
+            ready = self._cv.wait_for(lambda: self._complete(want), timeout_s)
+            self._want = None
+            missing = []
+            if not ready:
+                overtaken = self._newest_clock > tick
+                if not overtaken or time.monotonic() - self._waiting_since[1] < GIVE_UP_AFTER_S:
+                    return None
+                missing = [n for n in needed if (n, tick) not in self._held]
+                missing += [n for n in latched if n not in self._latched]
+            out = {n: self._held.pop((n, tick)) for n in needed if (n, tick) in self._held}
+            out.update({n: self._latched[n] for n in latched if n in self._latched})
+            if missing:
+                out["_missing"] = missing
+            for key in [k for k in self._held if k[1] <= tick]:
+                del self._held[key]
+            self.last_handled = tick
+            self.next_tick = tick + 1
+            return out
+
+    def take_latest(self, timeout_s: float) -> tuple[int, dict] | None:
+        """Realtime: on a clock newer than the last handled, at a tick this process runs at, the
+        newest of every input held, once every unlagged input has come at least once (a lagged
+        one the shell does without, as after a lockstep restart)."""
+        needed = [i for i in self.inputs if i.lag == 0 or i.latched]
+
+        def ready() -> bool:
+            tick = self._latest.get("clock", (-1,))[0]
+            return (tick > self.last_handled and runs_at(self.process, tick)
+                    and all(i.topic in (self._latched if i.latched else self._latest) for i in needed))
+
+        with self._cv:
+            if not self._cv.wait_for(ready, timeout_s):
+                return None
+            tick = self._latest["clock"][0]
+            out = {n: m for n, (_, m) in self._latest.items()}
+            out.update(self._latched)
+            self.last_handled = tick
+            return tick, out
+
+    def take_resend_request(self) -> bool:
+        with self._cv:
+            resend, self._resend = self._resend, False
+            return resend
