@@ -7,7 +7,7 @@ whatever is non-zero:
 - wheel odometry from the encoders: quantisation to `encoder_counts_per_rev`, white noise on each
   wheel's angle increment, slip on turns (the differential part of the increments over-reported by
   `slip_turn_fraction`, plus `slip_turn_sigma` of it as noise). A wheel-radius error is not an
-  odometry error here but the wheel's: common/scenario/world.py builds each wheel R (1 + e), and both the
+  odometry error here but the wheel's: processes/sim/mjcf.py builds each wheel R (1 + e), and both the
   drive's command conversion and the odometry assume R, so the robot drifts off its commands and
   the odometry does not see it (as on a real robot, where dead reckoning shares the error);
 - or, with `odom_from = "ground_truth"` (the study's simulation), the true pose and twist plus

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from zenav.common.scenario import params as sc
-from zenav.common.scenario.world import OBSTACLE_GROUP, ROBOT_GROUP, build_model, solids
+from zenav.common.scenario.load import builtin_names, load
+from zenav.common.scenario.world import solids
+from zenav.processes.sim.mjcf import OBSTACLE_GROUP, ROBOT_GROUP, build_model
 from zenav.models import MODELS_DIR
 
 ROBOT_BODIES = ("chassis", "wheel_left", "wheel_right")
@@ -17,7 +19,7 @@ SENSORS = {"gyro": mujoco.mjtSensor.mjSENS_GYRO, "accel": mujoco.mjtSensor.mjSEN
 SITES = ("imu", "lidar")
 ACTUATORS = ("wheel_left", "wheel_right")
 JOINTS = ("root", "wheel_left", "wheel_right")
-SCENARIOS = sc.builtin_names()
+SCENARIOS = builtin_names()
 
 
 def step_one_second(model, ctrl=(0.0, 0.0)) -> mujoco.MjData:
@@ -84,7 +86,7 @@ def test_the_robot_geometry_matches_the_study():
 
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_every_scenario_world_compiles_and_steps_a_second_without_warnings(name):
-    scenario = sc.load(name)
+    scenario = load(name)
     model, xml = build_model(scenario)
     assert xml.lstrip().startswith("<mujoco")
     data = step_one_second(model)
@@ -99,7 +101,7 @@ def test_every_scenario_world_compiles_and_steps_a_second_without_warnings(name)
 
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_every_scenario_world_has_the_names_code_expects(name):
-    scenario = sc.load(name)
+    scenario = load(name)
     model, _ = build_model(scenario)
     assert_robot_names(model)
     floor = model.geom("floor")
@@ -117,7 +119,7 @@ def test_every_scenario_world_has_the_names_code_expects(name):
 
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_every_scenario_world_round_trips_through_its_mjcf_text(name):
-    model, xml = build_model(sc.load(name))
+    model, xml = build_model(load(name))
     again = mujoco.MjModel.from_xml_string(xml)
     assert (again.ngeom, again.nbody, again.nsensor, again.nu) == (model.ngeom, model.nbody, model.nsensor, model.nu)
     assert_robot_names(again)

@@ -6,8 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from zenav.common.scenario import params as sc
-from zenav.common.scenario.world import OBSTACLE_GROUP, build_model, ground_truth_grid, solids
+from zenav.common.scenario import load as sc
+from zenav.common.scenario.world import ground_truth_grid, solids
+from zenav.processes.sim.mjcf import OBSTACLE_GROUP, build_model
 from zenav.models import SCENARIOS_DIR
 
 RES = 0.05

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from zenav.common.errors import ConfigError
-from zenav.common.scenario.params import load
-from zenav.common.scenario.world import OBSTACLE_GROUP, build_model, export_grid, ground_truth_grid, reachable_free
+from zenav.common.scenario.load import load
+from zenav.common.scenario.world import export_grid, ground_truth_grid, reachable_free
+from zenav.processes.sim.mjcf import OBSTACLE_GROUP, build_model
 
 RES = 0.05
 
@@ -91,7 +92,7 @@ def test_export_writes_npy_and_pgm(tmp_path):
 
 
 def test_zenav_scenarios_exports_a_grid(tmp_path, capsys):
-    from zenav.processes.supervisor.shell import scenarios_command
+    from zenav.processes.cli import scenarios_command
 
     assert scenarios_command(["--export-grid", "forks", str(tmp_path / "f.npy")]) == 0
     assert "240 x 160 cells" in capsys.readouterr().out

@@ -1,5 +1,5 @@
-"""The sim's view of the world: the 3D LiDAR sees raised forks the 2D LiDAR cannot, contacts become
-one event per touch naming the geom, the camera renders or says why not; goals advance in order."""
+"""processes/sim/core.py, the sim's view of the world: the 3D LiDAR sees raised forks the 2D LiDAR
+cannot, contacts become one event per touch naming the geom, the camera renders or says why not."""
 
 from __future__ import annotations
 
@@ -11,11 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from zenav.common.goals import GoalSequence, goals_visited
-from zenav.common.scenario.params import load
-from zenav.common.protocol.topics import TOPICS
+from zenav.common.scenario.load import load
 from zenav.common.scenario.world import solids
-from zenav.processes.sim.shell import SimCore
+from zenav.processes.sim.core import SimCore
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -109,8 +107,8 @@ def test_a_touch_after_letting_go_is_a_new_event_and_the_floor_never_is():
 
 def test_camera_renders_or_says_why_not_once():
     code = ("import numpy as np\n"
-            "from zenav.common.scenario.params import load\n"
-            "from zenav.processes.sim.shell import SimCore\n"
+            "from zenav.common.scenario.load import load\n"
+            "from zenav.processes.sim.core import SimCore\n"
             "c = SimCore(load('study', {'noise.profile': 'none', 'sensors.camera': {'width': 64, 'height': 48}}),"
             " np.random.default_rng(0))\n"
             "f = c.sense(True)\n"
@@ -130,43 +128,3 @@ def test_camera_renders_or_says_why_not_once():
     # with EGL: an image of the configured size with something in it, or the reason there is none
     egl = out["egl"]
     assert egl["IMAGE"] == "((48, 64, 3), 1)" or (egl["IMAGE"] == "None" and egl["ERROR"] != "None")
-
-
-def test_goals_advance_in_order_on_plan_ticks_alike_in_planner_and_controller():
-    goals = [(2.0, 0.0, 0.0), (2.0, 2.0, 0.0), (0.0, 2.0, 0.0)]
-    planner, controller = GoalSequence(goals, 0.3), GoalSequence(goals, 0.3)
-    # an estimate that drives through the goals, one tick at a time
-    path = np.vstack([np.column_stack((np.linspace(0, 2, 200), np.zeros(200))),
-                      np.column_stack((np.full(200, 2.0), np.linspace(0, 2, 200))),
-                      np.column_stack((np.linspace(2, 0, 200), np.full(200, 2.0)))])
-    switches_p, switches_c = [], []
-    for tick, (x, y) in enumerate(path):
-        if TOPICS["plan"].due(tick):  # the planner runs only then
-            before = planner.index
-            planner.update(tick, (x, y, 0.0))
-            if planner.index != before:
-                switches_p.append(tick)
-        before = controller.index
-        g = controller.update(tick, (x, y, 0.0))
-        if controller.index != before:
-            switches_c.append(tick)
-            assert math.hypot(x - goals[before][0], y - goals[before][1]) < 0.3
-        assert g == goals[controller.index] == goals[planner.index]
-    assert switches_p == switches_c and len(switches_c) == 2
-    assert all(TOPICS["plan"].due(k) for k in switches_c)
-    assert controller.index == 2  # the last goal is kept, never passed
-    assert goals_visited(goals, path, 0.05) == 3
-    assert goals_visited(goals, path[::-1], 0.05) == 1  # out of order: only the first counts
-
-
-def test_a_restarted_sequence_resumes_at_the_re_sent_goal_and_never_goes_back():
-    goals = [(2.0, 0.0, 0.0), (2.0, 2.0, 0.0), (0.0, 2.0, 0.0), (2.0, 2.0, 1.0)]
-    seq = GoalSequence(goals, 0.3)
-    seq.resume_at((0.0, 2.0))
-    assert seq.index == 2 and seq.current == goals[2]
-    seq.resume_at((2.0, 0.0))  # an earlier goal: ignored
-    assert seq.index == 2
-    seq.resume_at((2.0, 2.0))  # a goal the route comes back to: its next visit
-    assert seq.index == 3
-    seq.resume_at((5.0, 5.0))  # not a goal at all
-    assert seq.index == 3

@@ -1,15 +1,14 @@
-"""processes/sim/shell.py: the differential drive's limits and wheel speeds; SimCore physics and contacts."""
+"""processes/sim/core.py: the differential drive's limits and wheel speeds; SimCore physics and contacts."""
 
 import dataclasses
-import math
 
 import numpy as np
 import pytest
 
-from zenav.common.scenario import params as sc
+from zenav.common.scenario import load as sc
 from zenav.common.protocol.clock import DT_S
 from zenav.common.scenario.params import RobotParams
-from zenav.processes.sim.shell import DiffDrive, SimCore
+from zenav.processes.sim.core import DiffDrive, SimCore
 
 ZERO_NOISE = {"noise.profile": "none"}
 

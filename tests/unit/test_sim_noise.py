@@ -10,8 +10,9 @@ import numpy as np
 from zenav.common.scenario.config import with_overrides
 from zenav.common.geometry import wrap_angle
 from zenav.processes.sim.noise import WheelOdometry, quantise
-from zenav.common.scenario.params import Noise, load
-from zenav.processes.sim.shell import SimCore
+from zenav.common.scenario.load import load
+from zenav.common.scenario.params import Noise
+from zenav.processes.sim.core import SimCore
 
 
 def core_with(noise: dict, scenario: str = "study", seed: int = 7) -> SimCore:

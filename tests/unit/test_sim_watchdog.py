@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from zenav.common.protocol.clock import DT_S
-from zenav.common.scenario.params import load
-from zenav.processes.sim.shell import WATCHDOG_DECEL_SHARE, SimCore, watchdog_command
+from zenav.common.scenario.load import load
+from zenav.processes.sim.core import WATCHDOG_DECEL_SHARE, SimCore, watchdog_command
 
 HALF_WINDOW = 2  # [ticks] central difference over 5 ticks, as in the integration test
 
