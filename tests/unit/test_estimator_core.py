@@ -1,4 +1,6 @@
-"""processes/estimator/shell.py (EKF over [x, y, yaw, v, w, b_g]) and common/evaluation/nees.py."""
+"""processes/estimator/core.py: the EKF's tick against the sequence written out, consider updates,
+the zero-velocity update, gating and sensor health, bias learning, pose and velocity modes, dead
+reckoning and odometry only, and the covariances in ROS's layout."""
 
 import dataclasses
 import math
@@ -7,52 +9,26 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from zenav.common.protocol.clock import DT_S
 from zenav.common.geometry import wrap_angle
-from zenav.common.evaluation.nees import average_band, integrated_autocorrelation_time, nees_series, nees_summary
+from zenav.common.protocol.clock import DT_S
 from zenav.common.scenario.params import EkfParams
-from zenav.processes.estimator.shell import (BIAS, H_GYRO, H_ODOM_RATES, H_POSE, N_STATE, Ekf, EstimatorCore, unicycle,
-                                 unicycle_jacobian)
+from zenav.processes.estimator.core import EstimatorCore, odometry_covariances
+from zenav.processes.estimator.ekf import (
+    BIAS,
+    H_GYRO,
+    H_ODOM_RATES,
+    N_STATE,
+    unicycle,
+    unicycle_jacobian,
+)
 
 
-def test_unicycle_jacobian_matches_a_central_finite_difference():
-    rng = np.random.default_rng(0)
-    eps = 1e-6
-    for _ in range(100):
-        x = np.array([*rng.uniform(-5, 5, 2), rng.uniform(-3, 3), rng.uniform(-2, 2), rng.uniform(-3, 3),
-                      rng.uniform(-0.1, 0.1)])
-        F = unicycle_jacobian(x, DT_S)
-        numeric = np.empty((N_STATE, N_STATE))
-        for j in range(N_STATE):
-            e = np.zeros(N_STATE)
-            e[j] = eps
-            diff = unicycle(x + e, DT_S) - unicycle(x - e, DT_S)
-            diff[2] = wrap_angle(diff[2])
-            numeric[:, j] = diff / (2 * eps)
-        assert np.allclose(F, numeric, atol=1e-8, rtol=0)
-
-
-def test_gyro_update_matches_a_hand_worked_step():
-    # x = [0, 0, 0, 1, 0.2, 0.01], P diagonal: P_ww = 0.04, P_bb = 0.0001, R = 0.0001; gyro z = 0.25.
-    # H = [0 0 0 0 1 1]: y = 0.25 - (0.2 + 0.01) = 0.04; S = 0.04 + 0.0001 + 0.0001 = 0.0402;
-    # K = P H^T / S = (0, 0, 0, 0, 0.04, 0.0001) / 0.0402.
-    x = np.array([0.0, 0.0, 0.0, 1.0, 0.2, 0.01])
-    P = np.diag([1e-4, 1e-4, 1e-4, 1e-2, 0.04, 1e-4])
-    ekf = Ekf(x, P)
-    u = ekf.update(np.array([0.25]), H_GYRO, np.array([[1e-4]]))
-    assert u.accepted
-    assert u.y[0] == pytest.approx(0.04, abs=1e-15)
-    assert u.S[0, 0] == pytest.approx(0.0402, abs=1e-15)
-    assert u.mahalanobis2 == pytest.approx(0.04**2 / 0.0402, rel=1e-12)
-    k_w, k_b = 0.04 / 0.0402, 1e-4 / 0.0402
-    assert ekf.x[4] == pytest.approx(0.2 + k_w * 0.04, abs=1e-14)
-    assert ekf.x[5] == pytest.approx(0.01 + k_b * 0.04, abs=1e-14)
-    assert np.array_equal(ekf.x[:4], x[:4])
-    # Joseph = (I - K H) P for the optimal gain: P_ww' = P_ww (1 - k_w), P_wb' = -k_w P_bb
-    assert ekf.P[4, 4] == pytest.approx(0.04 * (1 - k_w), abs=1e-14)
-    assert ekf.P[5, 5] == pytest.approx(1e-4 * (1 - k_b), abs=1e-14)
-    assert ekf.P[4, 5] == pytest.approx(-k_w * 1e-4, abs=1e-14)
-    assert ekf.P[4, 5] == ekf.P[5, 4]
+def settled_core(params=None, ticks: int = 30) -> EstimatorCore:
+    """A core that has stood still, odometry and gyro reading zero, for `ticks` ticks."""
+    core = EstimatorCore(params or EkfParams(), (0.0, 0.0, 0.0))
+    for _ in range(ticks):
+        core.step(np.zeros(5), 0.0, (0.0, 0.0))
+    return core
 
 
 def test_one_core_step_equals_the_sequence_written_out():
@@ -116,35 +92,17 @@ def test_at_rest_the_gyro_bias_is_read_off_the_gyro():
     assert abs(off.ekf.x[BIAS] - bias) > 2 * abs(core.ekf.x[BIAS] - bias)
 
 
-def test_joseph_update_keeps_P_symmetric_positive_definite_over_random_steps():
-    rng = np.random.default_rng(3)
-    ekf = Ekf(np.array([0.0, 0.0, 0.0, 0.5, 0.1, 0.0]), np.eye(N_STATE) * 1e-4)
-    models = [(H_POSE, (2,)), (H_ODOM_RATES, ()), (H_GYRO, ())]
-    for _ in range(2000):
-        F = unicycle_jacobian(ekf.x, DT_S)
-        ekf.predict(lambda x: unicycle(x, DT_S), F, np.diag([1e-6, 1e-6, 1e-6, 0.05, 0.05, 1e-9]))
-        H, rows = models[rng.integers(3)]
-        sigma = 10.0 ** rng.uniform(-6, 0, len(H))
-        ekf.update(H @ ekf.x + rng.normal(0, sigma), H, np.diag(sigma**2), angle_rows=rows)
-        assert np.array_equal(ekf.P, ekf.P.T)
-        np.linalg.cholesky(ekf.P)  # raises unless positive definite
-
-
-def _at_rest(core: EstimatorCore, n: int) -> None:
-    for _ in range(n):
-        core.step(np.zeros(5), 0.0, (0.0, 0.0))
-
-
 def test_gating_rejects_a_5_sigma_odometry_jump_counts_it_and_leaves_the_state_alone():
     p = EkfParams()
-    core = EstimatorCore(p, (0.0, 0.0, 0.0))
-    _at_rest(core, 30)
+    core = settled_core(p)
+    # the innovation sigma of odometry's v at the next tick: P_vv grown by one tick, plus R_v
     sigma = math.sqrt(core.ekf.P[3, 3] + p.q_v_m2ps3 * DT_S + p.odom_v_sigma_mps**2)
     assert 5**2 > chi2.ppf(p.gate_probability, df=2)
     _, report = core.step(np.array([0.0, 0.0, 0.0, 5 * sigma, 0.0]), 0.0, (0.0, 0.0))
     assert report.rejected == ["odom"]
     assert core.health["odom"].rejected == 1 and core.health["gyro"].rejected == 0
-    assert abs(core.ekf.x[3]) < 1e-9
+    assert abs(core.ekf.x[3]) < 1e-9  # the jump did not move the estimate
+    assert core.stats()["odom_rejected"] == 1
     _, report = core.step(np.array([0.0, 0.0, 0.0, 2 * sigma, 0.0]), 0.0, (0.0, 0.0))
     assert report.rejected == [] and core.health["odom"].rejected == 1
     assert core.ekf.x[3] > 0.1 * sigma
@@ -160,7 +118,7 @@ def test_a_silent_odometry_is_flagged_the_filter_predicts_and_recovers():
     silent_ticks = round(p.silent_after_s / DT_S)
     flagged = []
     for k in range(2 * silent_ticks):
-        states, report = core.step(None, 0.0, None)
+        _, report = core.step(None, 0.0, None)
         flagged += [(k, s) for s in report.went_silent]
     assert flagged == [(silent_ticks - 1, "odom")]
     assert core.health["odom"].missing == 2 * silent_ticks and core.health["odom"].silent
@@ -171,9 +129,25 @@ def test_a_silent_odometry_is_flagged_the_filter_predicts_and_recovers():
     assert core.stats()["odom_silent_episodes"] == 1
 
 
+def test_nan_odometry_is_not_fused_counted_missing_and_flagged_silent_then_recovered():
+    p = EkfParams()
+    core = settled_core(p, ticks=5)
+    before = core.odom_only.copy()
+    silent_after = max(1, round(p.silent_after_s / DT_S))
+    went = []
+    for k in range(silent_after):
+        states, report = core.step(np.array([math.nan, 0.0, 0.0, 0.0, 0.0]), 0.0, (0.0, 0.0))
+        went += report.went_silent
+        assert np.all(np.isfinite(states["ekf"][0]))
+    assert went == ["odom"]
+    assert core.health["odom"].missing == silent_after and core.health["odom"].silent
+    assert np.array_equal(core.odom_only, before)
+    _, report = core.step(np.zeros(5), 0.0, (0.0, 0.0))
+    assert report.recovered == ["odom"] and not core.health["odom"].silent
+
+
 def test_a_nan_gyro_is_not_fused_but_counted_missing():
-    core = EstimatorCore(EkfParams(), (0.0, 0.0, 0.0))
-    _at_rest(core, 5)
+    core = settled_core(ticks=5)
     states, _ = core.step(np.zeros(5), float("nan"), None)
     assert np.all(np.isfinite(states["ekf"][0])) and core.health["gyro"].missing == 1
 
@@ -200,16 +174,6 @@ def test_a_constant_gyro_bias_is_learned_to_10_percent_in_60_s_of_driving():
     assert abs(wrap_angle(core.ekf.x[2] - truth[2])) < 0.05
 
 
-def test_angle_residual_is_wrapped_across_pi_and_the_estimate_crosses_it():
-    P = np.diag([0.01, 0.01, 0.03, 0.01, 0.01, 1e-6])
-    ekf = Ekf(np.array([0.0, 0.0, 3.1, 0.0, 0.0, 0.0]), P)
-    u = ekf.update(np.array([0.0, 0.0, -3.1]), H_POSE, np.diag([0.01, 0.01, 0.01]), angle_rows=(2,))
-    gap = 2 * math.pi - 6.2  # the short way from 3.1 to -3.1
-    assert u.accepted and u.y[2] == pytest.approx(gap, abs=1e-12)
-    assert -math.pi <= ekf.x[2] < 0  # crossed +pi and is wrapped
-    assert wrap_angle(ekf.x[2] - 3.1) == pytest.approx(0.75 * gap, abs=1e-12)
-
-
 def test_pose_mode_follows_the_odometry_heading_across_pi():
     core = EstimatorCore(dataclasses.replace(EkfParams(), odom_mode="pose"), (0.0, 0.0, math.pi - 0.05))
     yaw = math.pi - 0.05
@@ -218,6 +182,18 @@ def test_pose_mode_follows_the_odometry_heading_across_pi():
         states, _ = core.step(np.array([0.0, 0.0, yaw, 0.0, 1.0]), 1.0, None)
     assert abs(wrap_angle(states["ekf"][0][2] - yaw)) < 0.01
     assert core.health["odom"].rejected == 0
+
+
+def test_pose_mode_fuses_odometry_heading_across_pi():
+    params = EkfParams(odom_mode="pose")
+    core = EstimatorCore(params, (0.0, 0.0, 3.1))
+    for _ in range(20):
+        states, report = core.step(np.array([0.0, 0.0, -3.1, 0.0, 0.0]), 0.0, (0.0, 0.0))
+        assert report.rejected == []
+    yaw = states["ekf"][0][2]
+    # pulled from 3.1 through pi toward -3.1, never the long way round through 0
+    assert abs(wrap_angle(yaw - 3.1)) < 2 * math.pi - 6.2 + 1e-9
+    assert wrap_angle(yaw - 3.1) > 0.01
 
 
 def test_velocity_mode_tracks_a_turning_drive_better_than_integrating_odometry():
@@ -237,31 +213,71 @@ def test_velocity_mode_tracks_a_turning_drive_better_than_integrating_odometry()
     assert odom_err > 0.2 and ekf_err < odom_err / 5
 
 
-# ---- NEES ---------------------------------------------------------------------------------------
-def test_average_band_is_the_chi2_quantiles_of_the_mean():
-    lo, hi = average_band(100)
-    assert lo == pytest.approx(chi2.ppf(0.025, 300) / 100) and hi == pytest.approx(chi2.ppf(0.975, 300) / 100)
-    assert lo < 3 < hi
+def test_ekf_tracks_noisy_rates_from_rest_in_velocity_mode():
+    rng = np.random.default_rng(4)
+    core = EstimatorCore(EkfParams(), (0.0, 0.0, 0.0))
+    truth = np.zeros(N_STATE)  # starts at rest, as the filter assumes
+    for k in range(600):
+        if k:
+            truth[3:5] = np.minimum(truth[3:5] + DT_S * np.array([1.0, 0.5]), [0.6, 0.3])
+            truth = unicycle(truth, DT_S)
+        odom = np.array([0, 0, 0, truth[3] + rng.normal(0, 0.02), truth[4] + rng.normal(0, 0.02)])
+        states, report = core.step(odom, truth[4] + rng.normal(0, 0.01), None)
+        assert report.rejected == []
+    x, P = states["ekf"]
+    assert np.linalg.norm(x[:2] - truth[:2]) < 0.1
+    assert abs(wrap_angle(x[2] - truth[2])) < 0.05
+    assert abs(x[3] - 0.6) < 0.05 and abs(x[4] - 0.3) < 0.02
+    assert x.shape == (5,) and P.shape == (5, 5)
 
 
-def test_nees_of_a_consistent_filter_lies_in_its_band_and_an_overconfident_one_does_not():
-    rng = np.random.default_rng(5)
-    n = 2000
-    cov = np.tile(np.diag([0.01, 0.04, 0.001]), (n, 1, 1))
-    err = rng.multivariate_normal(np.zeros(3), cov[0], n)
-    gt = np.column_stack((rng.uniform(0, 5, n), rng.uniform(0, 5, n), rng.uniform(-3, 3, n)))
-    est = gt + err
-    est[:, 2] = wrap_angle(est[:, 2])
-    s = nees_summary(gt, est, cov)
-    assert s["nees_inside"] and s["nees_mean"] == pytest.approx(3.0, abs=0.3)
-    assert s["nees_samples_effective"] == pytest.approx(n, rel=0.3)  # white errors: ~independent
-    assert not nees_summary(gt, est, cov / 4)["nees_inside"]
-    assert nees_series(gt[:1], est[:1], cov[:1])[0] == pytest.approx(
-        float(err[0] @ np.linalg.inv(cov[0]) @ err[0]), rel=1e-9)
+def test_dead_reckoning_integrates_a_constant_straight_command_exactly():
+    core = EstimatorCore(EkfParams(), (1.0, 2.0, 0.3))
+    v, n = 0.8, 600
+    core.step(np.array([1.0, 2.0, 0.3, 0.0, 0.0]), 0.0, None)  # tick 0: nothing commanded yet
+    assert np.array_equal(core.dead_reckoning[:3], [1.0, 2.0, 0.3])
+    for _ in range(n):
+        states, _ = core.step(np.array([1.0, 2.0, 0.3, 0.0, 0.0]), 0.0, (v, 0.0))
+    x, P = states["dead_reckoning"]
+    t = n * DT_S
+    assert x[0] == pytest.approx(1.0 + v * t * math.cos(0.3), abs=1e-12)
+    assert x[1] == pytest.approx(2.0 + v * t * math.sin(0.3), abs=1e-12)
+    assert x[2] == pytest.approx(0.3, abs=1e-15)
+    assert (x[3], x[4]) == (v, 0.0)
+    assert x.shape == (5,) and not P.any()
 
 
-def test_a_random_walk_has_a_long_autocorrelation_time():
-    rng = np.random.default_rng(6)
-    walk = np.cumsum(rng.normal(size=5000))
-    assert integrated_autocorrelation_time(walk) > 50
-    assert integrated_autocorrelation_time(rng.normal(size=5000)) < 1.5
+def test_dead_reckoning_follows_the_exact_arc_of_a_constant_turning_command():
+    x0, y0, yaw0 = 1.0, 2.0, 0.3
+    v, w, n = 0.8, 0.5, 600
+    core = EstimatorCore(EkfParams(), (x0, y0, yaw0))
+    core.step(np.zeros(5), 0.0, None)
+    for _ in range(n):
+        core.step(np.zeros(5), 0.0, (v, w))
+    t = n * DT_S
+    arc = np.array([x0 + v / w * (math.sin(yaw0 + w * t) - math.sin(yaw0)),
+                    y0 - v / w * (math.cos(yaw0 + w * t) - math.cos(yaw0))])
+    # midpoint rule: each step's chord is v dt instead of (2 v / w) sin(w dt / 2), so the arc is
+    # matched to second order, (w dt)^2 / 24 of the path length
+    bound = v * t * (w * DT_S) ** 2 / 24
+    assert np.linalg.norm(core.dead_reckoning[:2] - arc) <= 1.01 * bound + 1e-12
+    assert bound < 1e-4
+    assert core.dead_reckoning[2] == pytest.approx(wrap_angle(yaw0 + w * t), abs=1e-12)
+
+
+def test_dead_reckoning_ignores_odometry_and_odom_only_passes_it_through():
+    core = EstimatorCore(EkfParams(), (0.0, 0.0, 0.0))
+    odom = np.array([5.0, -1.0, 0.2, 0.1, 0.05])
+    states, _ = core.step(odom, 0.0, (0.0, 0.0))
+    assert np.array_equal(states["odom_only"][0], odom)
+    assert np.array_equal(states["dead_reckoning"][0], np.zeros(5))
+
+
+def test_odometry_covariances_place_x_y_yaw_and_v_w_in_ros_order():
+    P = np.arange(25.0).reshape(5, 5)
+    pose, twist = odometry_covariances(P)
+    pose, twist = pose.reshape(6, 6), twist.reshape(6, 6)
+    assert pose[0, 0] == P[0, 0] and pose[0, 5] == P[0, 2] and pose[5, 5] == P[2, 2]
+    assert pose[1, 5] == P[1, 2] and pose[2, 2] == 0
+    assert twist[0, 0] == P[3, 3] and twist[0, 5] == P[3, 4] and twist[5, 5] == P[4, 4]
+    assert twist[1, 1] == 0
