@@ -10,7 +10,7 @@ from zenav.common.geometry import compose, invert, wrap_angle
 from zenav.common.grid import GridSpec
 from zenav.common.drive_pose import MapFrame
 from zenav.common.scenario.params import MapperParams, RobotParams
-from zenav.processes.mapper.shell import MapperCore
+from zenav.processes.mapper.core import MapperCore
 
 ANGLES = np.linspace(-math.radians(135), math.radians(135), 271)
 RANGE_MAX = 8.0

@@ -1,14 +1,15 @@
-"""processes/mapper/shell.py: the exact grid walk against brute-force sampling, log-odds, inflation."""
+"""processes/mapper/raytrace.py: the exact grid walk against brute-force sampling, and the log-odds
+update of a scan (through MapperCore.update)."""
 
 import math
 
 import numpy as np
 import pytest
-from scipy.ndimage import distance_transform_edt
 
-from zenav.common.grid import INSCRIBED, LETHAL, MAX_DECAY, UNKNOWN, GridSpec, costmap_threshold
+from zenav.common.grid import UNKNOWN, GridSpec
 from zenav.common.scenario.params import MapperParams, RobotParams
-from zenav.processes.mapper.shell import MapperCore, beam_cells, inflate, lidar_pose
+from zenav.processes.mapper.core import MapperCore
+from zenav.processes.mapper.raytrace import beam_cells, beam_walk
 
 SAMPLE_STEP = 1e-4  # [cells] brute-force sampling step along each segment
 
@@ -118,6 +119,16 @@ def test_beam_cells_of_a_zero_length_beam_is_its_cell():
     assert last.tolist() == [True, True]
 
 
+def test_voxel_of_each_ray_cell_follows_the_ray_height():
+    """The walk's segment parameter gives the ray's height in each cell crossed."""
+    origin, end = np.array([0.5, 0.5]), np.array([10.5, 0.5])
+    beam, cols, rows, last, t = beam_walk(origin, end[None])
+    assert cols.tolist() == list(range(11)) and last[-1] and not last[:-1].any()
+    z = 0.45 + t * (0.0 - 0.45)  # a ray falling from 0.45 m to the floor
+    assert np.all(np.diff(z) < 0)
+    assert t[0] == pytest.approx(0.025) and t[-1] == pytest.approx(0.975)
+
+
 NO_MATCHING = MapperParams(match_window_m=0.0)  # the pose given is the pose used
 
 
@@ -187,113 +198,3 @@ def test_nan_ranges_are_ignored():
     core.update((5.01, 5.01, 0.0), np.array([0.0, 1.0]), np.array([math.nan, math.nan]), 20.0)
     assert not core.log_odds.any() and not core.observed.any()
 
-
-def test_inflating_its_own_lethal_cells_gives_the_same_costmap():
-    rng = np.random.default_rng(8)
-    p, r = MapperParams(), RobotParams()
-    lethal = rng.random((120, 160)) < 0.01
-    lethal[40:45, 10:150] = True
-    cost = inflate(lethal, p.resolution_m, r.inscribed_radius_m, p.inflation_radius_m, p.cost_scaling)
-    again = inflate(cost == LETHAL, p.resolution_m, r.inscribed_radius_m, p.inflation_radius_m,
-                    p.cost_scaling)
-    assert np.array_equal(again, cost)
-    assert np.array_equal(cost == LETHAL, lethal)
-
-
-def reference_costmap(core) -> np.ndarray:
-    """One whole-map inflation of the map's lethal cells, unknown where never observed and free."""
-    p = core.params
-    lethal = core.occupancy() == 100
-    cost = inflate(lethal, p.resolution_m, core.inscribed_m, p.inflation_radius_m, p.cost_scaling)
-    cost[~core.observed & (cost == 0)] = UNKNOWN
-    return cost
-
-
-def test_costmap_after_1000_identical_updates_is_one_inflation_of_the_final_lethal_mask():
-    core = small_core(size_m=4.0)
-    angles = np.linspace(-math.pi, math.pi, 60, endpoint=False)
-    ranges = np.where(np.abs(angles) < 1.0, 1.2, np.inf)  # a wall arc ahead, open elsewhere
-    core.update((2.01, 2.01, 0.0), angles, ranges, 1.8)
-    first = core.costmap().copy()
-    for _ in range(999):
-        core.update((2.01, 2.01, 0.0), angles, ranges, 1.8)
-    final = core.costmap()
-    assert np.array_equal(final, reference_costmap(core))
-    assert np.array_equal(final, first)  # the obstacles did not grow
-    assert np.count_nonzero(final == LETHAL) == np.count_nonzero(core.occupancy() == 100) > 10
-
-
-def box_world_ranges(pose, angles, boxes, half: float, range_max: float) -> np.ndarray:
-    """Ranges [m] from pose along each beam to the nearest axis-aligned square box, inf if none."""
-    x, y, yaw = pose
-    d = np.column_stack((np.cos(yaw + angles), np.sin(yaw + angles)))
-    best = np.full(len(angles), np.inf)
-    for cx, cy in boxes:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t1 = (np.array([cx - half, cy - half]) - (x, y)) / d
-            t2 = (np.array([cx + half, cy + half]) - (x, y)) / d
-        t_in = np.nanmax(np.minimum(t1, t2), axis=1)
-        t_out = np.nanmin(np.maximum(t1, t2), axis=1)
-        hit = (t_in <= t_out) & (t_in > 0)
-        best = np.where(hit, np.minimum(best, t_in), best)
-    best[best > range_max] = np.inf
-    return best
-
-
-def test_incremental_costmap_equals_a_whole_map_inflation_after_every_update():
-    rng = np.random.default_rng(12)
-    core = small_core(MapperParams(), size_m=12.0)  # scan matching on: the pose used may move
-    boxes = rng.uniform(1.0, 11.0, (12, 2))
-    angles = np.linspace(-math.radians(135), math.radians(135), 181)
-    for k in range(40):
-        pose = (*rng.uniform(1.0, 11.0, 2), rng.uniform(-math.pi, math.pi))
-        ranges = box_world_ranges(pose, angles, boxes, 0.3, 6.0) + rng.normal(0, 0.01, len(angles))
-        if k == 20:  # the boxes move: lethal cells turn free again
-            boxes = rng.uniform(1.0, 11.0, (12, 2))
-        core.update(pose, angles, ranges, 6.0)
-        assert np.array_equal(core.costmap(), reference_costmap(core)), k
-        assert np.array_equal(core.costmap(), core.costmap_from_scratch())
-    assert np.count_nonzero(core.costmap() == LETHAL) > 50
-
-
-def test_inscribed_cells_are_99_and_cost_decays_monotonically_with_distance():
-    p, r = MapperParams(), RobotParams()
-    lethal = np.zeros((81, 81), bool)
-    lethal[40, 40] = True
-    cost = inflate(lethal, p.resolution_m, r.inscribed_radius_m, p.inflation_radius_m, p.cost_scaling)
-    rows, cols = np.indices(lethal.shape)
-    dist = np.hypot(rows - 40, cols - 40) * p.resolution_m
-    assert cost[40, 40] == LETHAL
-    inscribed = (dist > 0) & (dist <= r.inscribed_radius_m)
-    assert inscribed.sum() > 50 and np.all(cost[inscribed] == INSCRIBED)
-    beyond = dist > p.inflation_radius_m
-    assert np.all(cost[beyond] == 0)
-    decay = (dist > r.inscribed_radius_m) & ~beyond
-    assert np.all((cost[decay] > 0) & (cost[decay] <= MAX_DECAY))
-    order = np.argsort(dist.ravel(), kind="stable")
-    assert np.all(np.diff(cost.ravel()[order].astype(int)) <= 0)
-    for d, c in zip(dist[decay], cost[decay]):
-        assert c == costmap_threshold(d, r.inscribed_radius_m, p.cost_scaling)
-
-
-def test_inflation_distance_agrees_with_an_exact_distance_transform():
-    p, r = MapperParams(), RobotParams()
-    rng = np.random.default_rng(9)
-    lethal = rng.random((60, 60)) < 0.005
-    cost = inflate(lethal, p.resolution_m, r.inscribed_radius_m, p.inflation_radius_m, p.cost_scaling)
-    lc = np.argwhere(lethal)
-    cells = np.indices(lethal.shape).reshape(2, -1).T
-    d = np.min(np.linalg.norm(cells[:, None, :] - lc[None], axis=2), axis=1).reshape(lethal.shape)
-    d *= p.resolution_m
-    assert np.allclose(distance_transform_edt(~lethal, sampling=p.resolution_m), d)
-    assert np.all(cost[(d > 0) & (d <= r.inscribed_radius_m)] == INSCRIBED)
-    assert np.all(cost[d > p.inflation_radius_m] == 0)
-
-
-def test_empty_map_inflates_to_zero_cost():
-    assert not inflate(np.zeros((5, 5), bool), 0.05, 0.25, 0.9, 5.0).any()
-
-
-def test_lidar_pose_composes_the_mount_offset_in_the_base_frame():
-    x, y, yaw = lidar_pose((1.0, 2.0, math.pi / 2), (0.3, 0.1, 0.2))
-    assert (x, y, yaw) == pytest.approx((0.9, 2.3, math.pi / 2), abs=1e-12)

@@ -1,0 +1,173 @@
+"""The exact grid walk of LiDAR beams and the log-odds update of the cells a scan traced.
+
+Beams are walked cell by cell, all at once (no per-cell Python loop), in continuous cell units
+(col, row). A scan's beams become two lists of flat cell indices, hit and passed through, that
+`apply_log_odds` adds to a log-odds layer, saturating at l_min and l_max.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from zenav.common.geometry import transform_points
+from zenav.common.grid import GridSpec
+from zenav.common.scenario.params import MapperParams
+
+
+def beam_walk(origin: np.ndarray, ends: np.ndarray):
+    """Every grid cell each segment origin -> ends[i] passes through, in order (exact grid walk).
+
+    origin (2,) or (N, 2) and ends (N, 2) are in continuous cell units (col, row). The walk splits each segment
+    at its crossings with the integer grid lines and takes the cell of each piece's midpoint, all
+    beams at once (no per-cell Python loop). Returns, per visited cell: beam index, col, row, a mask
+    that is True for the last cell of each beam (the one holding the end point), and the segment
+    parameter t in [0, 1] of the piece's midpoint (so a 3D ray's height in that cell can be read).
+    """
+    ends = np.atleast_2d(ends).astype(float)
+    n = len(ends)
+    origin = np.broadcast_to(np.asarray(origin, dtype=float), ends.shape)  # one origin, or one per beam
+    d = ends - origin
+    start_cell = np.floor(origin)
+    end_cell = np.floor(ends)
+    counts = np.abs(end_cell - start_cell).astype(np.int64)  # (N, 2) lines crossed along x and y
+    ts = []
+    for axis in (0, 1):
+        m = int(counts[:, axis].max(initial=0))
+        if m == 0:
+            continue
+        k = np.arange(m)[None, :]
+        step = np.sign(d[:, axis])[:, None]
+        # first line crossed is start+1 going up, start going down
+        lines = start_cell[:, axis][:, None] + np.where(step > 0, k + 1, -k)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (lines - origin[:, axis][:, None]) / d[:, axis][:, None]
+        t[k >= counts[:, axis][:, None]] = 1.0
+        ts.append(np.clip(t, 0.0, 1.0))
+    t = np.sort(np.concatenate([np.zeros((n, 1))] + ts + [np.ones((n, 1))], axis=1), axis=1)
+    t0, t1 = t[:, :-1], t[:, 1:]
+    valid = t1 > t0
+    # the last piece ends at t = 1: make sure the end cell is present even for zero-length beams
+    last = np.zeros_like(valid)
+    last_idx = np.where(valid.any(axis=1), valid.shape[1] - 1 - np.argmax(valid[:, ::-1], axis=1), 0)
+    last[np.arange(n), last_idx] = True
+    valid |= last
+    mid = (t0 + t1) / 2
+    beam = np.broadcast_to(np.arange(n)[:, None], mid.shape)[valid]
+    mid = mid[valid]
+    cells = np.floor(origin[beam] + mid[:, None] * d[beam])
+    is_last = last[valid]
+    cells[is_last] = end_cell[beam[is_last]]  # exact end cell despite round-off
+    return beam, cells[:, 0].astype(np.int64), cells[:, 1].astype(np.int64), is_last, mid
+
+
+def walk_by_length(starts: np.ndarray, ends: np.ndarray, groups: int = 4):
+    """beam_walk of many segments of mixed lengths, in `groups` batches of similar length (the walk
+    pads every segment of a batch to the longest), beams not in order. Same returns."""
+    n = len(ends)
+    if n < 64:
+        return beam_walk(starts, ends)
+    cells = np.abs(np.floor(ends) - np.floor(starts)).sum(axis=1)
+    order = np.argsort(cells, kind="stable")
+    parts = [beam_walk(starts[idx], ends[idx]) for idx in np.array_split(order, groups)]
+    idxs = np.array_split(order, groups)
+    beam = np.concatenate([idx[b] for idx, (b, *_) in zip(idxs, parts)])
+    return (beam, *(np.concatenate([part[k] for part in parts]) for k in range(1, 5)))
+
+
+def beam_cells(origin: np.ndarray, ends: np.ndarray):
+    """beam_walk without the segment parameter: (beam index, col, row, last-cell mask)."""
+    return beam_walk(origin, ends)[:4]
+
+
+def log_odds(p: float) -> float:
+    """The log-odds ln(p / (1 - p)) of a probability p in (0, 1)."""
+    return math.log(p / (1 - p))
+
+
+@dataclass
+class Sweep:
+    """A 2D scan ready to insert: its fitted pose in the map and, per usable beam, angle [rad],
+    range to insert to [m], whether it returned, and where along it the surface is (t in [0, 1])."""
+
+    pose: tuple[float, float, float]
+    angles: np.ndarray
+    ranges: np.ndarray
+    hit: np.ndarray
+    surface_t: np.ndarray
+
+
+def insertion_ranges(ranges: np.ndarray, range_max_m: float, hit_offset_m: float, resolution_m: float):
+    """(usable, hit, r, surface_t) of a scan's ranges [m]: usable marks the beams that are not NaN;
+    for those, whether each returned, the range to insert it to [m] and where along that the
+    surface is (t in [0, 1]).
+
+    A hit is inserted hit_offset_m past its return, so the cell behind the face is marked. A beam
+    with no return clears to range_max_m, or, between two beams with returns, only to the nearer of
+    their ranges less a cell (an isolated dropout).
+    """
+    ranges = np.asarray(ranges, dtype=float)
+    ok = ~np.isnan(ranges)
+    hit = ok & np.isfinite(ranges) & (ranges < range_max_m)
+    clear_to = np.full(len(ranges), range_max_m)
+    if len(ranges) > 2:
+        # REP 117 reports a dropout and open space alike (+inf); an isolated one is a dropout
+        near = np.minimum(np.where(hit, ranges, np.inf)[:-2], np.where(hit, ranges, np.inf)[2:])
+        lone = ~hit[1:-1] & hit[:-2] & hit[2:]
+        clear_to[1:-1] = np.where(lone, np.maximum(near - resolution_m, 0.0), range_max_m)
+    r = np.where(hit, ranges + hit_offset_m, clear_to)[ok]
+    surface_t = np.where(hit, ranges, clear_to)[ok] / np.maximum(r, 1e-9)
+    return ok, hit[ok], r, surface_t
+
+
+def sweep_cells(grid: GridSpec, log_odds_layer: np.ndarray, threshold: float, sweep: Sweep):
+    """(hits, passed): flat indices (may repeat) of the grid cells a sweep's beams end in with a
+    return, and of those they cross before their surface; cells outside the grid are left out.
+
+    A beam with no return that crosses a cell the layer holds as occupied (log-odds above
+    threshold) was most likely a dropout too: it stops short of that cell, so dropouts do not eat
+    holes through known walls. Beams with a return pass all the way to it.
+    """
+    world_from_lidar, a, r = sweep.pose, sweep.angles, sweep.ranges
+    hit, surface_t = sweep.hit, sweep.surface_t
+    ends_base = np.column_stack((r * np.cos(a), r * np.sin(a)))
+    ends = grid.to_cell_float(transform_points(world_from_lidar, ends_base))
+    origin = grid.to_cell_float(np.array(world_from_lidar[:2]))
+    beam, cols, rows, last, t = beam_walk(origin, ends)
+    inside = grid.inside(cols, rows)
+    flat = rows * grid.width + cols
+    returned = hit[beam]
+    blocked = ~returned & inside & (log_odds_layer.reshape(-1)[np.where(inside, flat, 0)] > threshold)
+    if blocked.any():
+        inside &= before_first_block(beam, blocked)
+    inside &= last | (t < surface_t[beam])
+    is_hit = last & returned
+    return flat[is_hit & inside], flat[~is_hit & inside]
+
+
+def before_first_block(beam: np.ndarray, blocked: np.ndarray) -> np.ndarray:
+    """Mask of the walked cells (beam index per cell, beams contiguous) that come before their
+    beam's first blocked cell."""
+    seen_block = np.cumsum(blocked)
+    first = np.flatnonzero(np.r_[True, beam[1:] != beam[:-1]])  # each beam's first cell
+    before = (seen_block - blocked)[first]
+    return seen_block - np.repeat(before, np.diff(np.r_[first, len(beam)])) == 0
+
+
+def split_hits(hits: np.ndarray, passed: np.ndarray, scratch: np.ndarray):
+    """(hits, free): the cells crossed but not hit this sweep. Indices may repeat: a fancy-indexed
+    update with repeats writes the same value once, so no sort-unique over the beams is needed;
+    the flat scratch mask (all False) is set and reset at the hit cells only (no whole-map pass)."""
+    scratch[hits] = True
+    free = passed[~scratch[passed]]
+    scratch[hits] = False
+    return hits, free
+
+
+def apply_log_odds(layer: np.ndarray, hits: np.ndarray, free: np.ndarray, p: MapperParams) -> None:
+    """Add l_miss at the flat indices `free` and l_hit at `hits` of a flat log-odds layer, in place,
+    saturating at l_min and l_max."""
+    layer[free] = np.maximum(layer[free] + p.l_miss, p.l_min)
+    layer[hits] = np.minimum(layer[hits] + p.l_hit, p.l_max)
