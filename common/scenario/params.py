@@ -1,23 +1,17 @@
-"""Scenarios as data: a TOML file (built-in name or path) -> a validated, frozen Scenario.
+"""Scenarios as data: the frozen dataclasses a scenario file (load.py) is read into.
 
-Everything a run depends on lives here: the warehouse layout, the robot's start and goals, the
+Everything a run depends on is here: the warehouse layout, the robot's start and goals, the
 sensors, the noise, and each process's parameters with their defaults. The MJCF world is generated
-from it (common/scenario/world.py); nobody hand-edits XML to make a new layout.
+from it (processes/sim/mjcf.py); nobody hand-edits XML to make a new layout.
 """
 
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
-from pathlib import Path
-
-from zenav.common.scenario.config import from_dict, with_overrides
-from zenav.common.errors import ConfigError
-from zenav.models import SCENARIOS_DIR
 
 
-# ---- robot (DESIGN.md, from the study's parameters) -------------------------------------------
+# ---- robot (the study's parameters) ------------------------------------------------------------
 @dataclass(frozen=True)
 class RobotParams:
     wheel_separation_m: float = 0.413
@@ -183,11 +177,11 @@ class Noise:
 # ---- process parameters -------------------------------------------------------------------------
 @dataclass(frozen=True)
 class EkfParams:
-    """The EKF over [x, y, yaw, v, w, b_g] (processes/estimator/shell.py).
+    """The EKF over [x, y, yaw, v, w, b_g] (processes/estimator/ekf.py).
 
     Process noise: continuous white-noise densities (the discrete Q of a step is density * dt).
     Measurement noise: 1 sigma. Defaults tuned so the EKF's average NEES against ground truth lies in
-    its 95 % band on the built-in scenarios (tests/unit/test_ekf.py, `zenav compare`)."""
+    its 95 % band on the built-in scenarios (tests/unit/test_evaluation_nees.py, `zenav compare`)."""
 
     odom_mode: str = "velocity"  # velocity: fuse odometry's (v, w); pose: also its (x, y, yaw), as the study
     q_xy_m2ps: float = 1e-6  # [m^2/s] pose random walk beyond the rates: the unicycle's idealisation
@@ -235,7 +229,7 @@ class MapperParams:
     top_margin_m: float = 0.05
     voxel_height_m: float = 0.05  # [m] height of one slice of the 3D voxel layer
     points_max_range_m: float = 5.0  # [m] 3D returns farther than this (horizontally) are not used
-    # scan-to-map matching (processes/mapper/shell.py MapperCore._matched): each scan's pose is searched
+    # scan-to-map matching (processes/mapper/scan_match.py): each scan's pose is searched
     # within these windows of the estimate plus the correction so far; match_window_m = 0: off
     match_window_m: float = 0.06
     match_window_rad: float = 0.01
@@ -267,7 +261,7 @@ class PlannerParams:
     clearance_cost_scale_m: float = 0.2
     replan_off_plan_m: float = 0.3  # [m] the estimate this far from the plan: replan
     check_budget: int = 20000  # validity checks one query may spend (deterministic stop; optimising planners use all)
-    solve_time_s: float = 3.0  # [s] wall-clock cap on one query (a safety net; check_budget normally ends it)
+    solve_time_s: float = 3.0  # [s] cap on one query's CPU time (a safety net; check_budget normally ends it)
     simplify: bool = True  # vertex reduction (and, for reeds_shepp and dubins, B-spline smoothing) after the planner
     waypoint_spacing_m: float = 0.1
 
@@ -328,102 +322,3 @@ class Scenario:
     @property
     def goal_poses(self) -> list[tuple[float, float, float]]:
         return [(g.pose[0], g.pose[1], math.radians(g.pose[2])) for g in self.goals]
-
-
-def builtin_names() -> list[str]:
-    return sorted(p.stem for p in SCENARIOS_DIR.glob("*.toml"))
-
-
-def resolve_path(name_or_path: str) -> Path:
-    p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists():
-        if not p.is_file():
-            raise ConfigError(f"scenario file {p} does not exist")
-        return p
-    builtin = SCENARIOS_DIR / f"{name_or_path}.toml"
-    if not builtin.is_file():
-        raise ConfigError(f"unknown scenario {name_or_path!r}; built-ins: {', '.join(builtin_names())} "
-                          "(or give a path to a .toml file)")
-    return builtin
-
-
-def load(name_or_path: str, overrides: dict[str, object] | None = None) -> Scenario:
-    """Load and validate a scenario; ConfigError (one line, naming file and key) when it is wrong."""
-    path = resolve_path(name_or_path)
-    where = path.name
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{where}: not valid TOML: {exc}") from None
-    data.pop("source", None)
-    overrides = dict(overrides or {})
-    noise = data.get("noise")
-    if "noise.profile" in overrides:
-        # the profile fills the parameters left out, so it is chosen before the table is built
-        if not isinstance(noise, dict):
-            noise = data["noise"] = {}
-        noise["profile"] = overrides.pop("noise.profile")
-    profile = noise.get("profile", DEFAULT_NOISE_PROFILE) if isinstance(noise, dict) else DEFAULT_NOISE_PROFILE
-    if not isinstance(profile, str) or profile not in NOISE_PROFILES:
-        raise ConfigError(f"{where}: noise.profile: expected one of {', '.join(NOISE_PROFILES)}, got {profile!r}")
-    scenario = from_dict(Scenario, data, where)
-    if overrides:
-        scenario = with_overrides(scenario, overrides, "--set")
-    scenario = with_overrides(scenario, {"source": str(path.resolve())}, where)
-    validate(scenario, where)
-    return scenario
-
-
-def validate(s: Scenario, where: str) -> None:
-    """Checks beyond types: sizes and choices, start and goals on the floor, not inside obstacles,
-    and each goal reachable from the one before (common/scenario/world.py reachable)."""
-    from zenav.common.scenario.world import obstacle_footprints, point_in_obstacles, unreachable_goal  # world imports us
-
-    sx, sy = s.world.size_m
-    if sx <= 0 or sy <= 0:
-        raise ConfigError(f"{where}: world.size_m: expected two positive numbers, got {s.world.size_m}")
-    if not s.goals:
-        raise ConfigError(f"{where}: goals: expected at least one [[goals]] entry")
-    if s.time_limit_s <= 0:
-        raise ConfigError(f"{where}: time_limit_s: expected a positive number, got {s.time_limit_s}")
-    if s.ekf.odom_mode not in ("velocity", "pose"):
-        raise ConfigError(f"{where}: ekf.odom_mode: expected velocity or pose, got {s.ekf.odom_mode!r}")
-    if s.planner.planner not in PlannerParams.PLANNERS:
-        raise ConfigError(f"{where}: planner.planner: expected {', '.join(PlannerParams.PLANNERS)}, "
-                          f"got {s.planner.planner!r}")
-    if s.planner.motion_model not in PlannerParams.MOTION_MODELS:
-        raise ConfigError(f"{where}: planner.motion_model: expected "
-                          f"{', '.join(PlannerParams.MOTION_MODELS)}, got {s.planner.motion_model!r}")
-    if s.noise.odom_from not in ("encoders", "ground_truth"):
-        raise ConfigError(f"{where}: noise.odom_from: expected encoders or ground_truth, got {s.noise.odom_from!r}")
-    if not 0.0 <= s.noise.lidar_dropout_prob < 1.0:
-        raise ConfigError(f"{where}: noise.lidar_dropout_prob: expected 0 <= p < 1, got {s.noise.lidar_dropout_prob}")
-    negative = [k for k in ("encoder_counts_per_rev", "encoder_sigma_rad", "slip_turn_sigma", "odom_xy_sigma_m",
-                            "odom_yaw_sigma_rad", "odom_v_sigma_mps", "odom_w_sigma_radps", "gyro_sigma_radps",
-                            "gyro_bias_walk_radps_sqrt_s", "accel_sigma_mps2", "accel_bias_walk_mps2_sqrt_s",
-                            "lidar_range_sigma_m") if getattr(s.noise, k) < 0]
-    if negative:
-        raise ConfigError(f"{where}: noise.{negative[0]}: expected a number >= 0, got {getattr(s.noise, negative[0])}")
-    l3 = s.sensors.lidar3d
-    if l3 is not None and (l3.rings < 1 or l3.horizontal_samples < 1 or l3.vertical_fov_deg[0] > l3.vertical_fov_deg[1]):
-        raise ConfigError(f"{where}: sensors.lidar3d: expected rings >= 1, horizontal_samples >= 1 and "
-                          f"vertical_fov_deg [low, high], got {l3.rings}, {l3.horizontal_samples}, {l3.vertical_fov_deg}")
-    cam = s.sensors.camera
-    if cam is not None and not (16 <= cam.width <= 640 and 16 <= cam.height <= 480):
-        raise ConfigError(f"{where}: sensors.camera: expected 16..640 x 16..480 pixels, got {cam.width} x {cam.height}")
-    footprints = obstacle_footprints(s)
-    margin = s.robot.inscribed_radius_m
-    named = [("start", s.start)] + [(f"goals[{i}].pose", g.pose) for i, g in enumerate(s.goals)]
-    for key, (x, y, _) in named:
-        if not (margin <= x <= sx - margin and margin <= y <= sy - margin):
-            raise ConfigError(f"{where}: {key}: ({x}, {y}) is off the map; expected within "
-                              f"[{margin:.2f}, {sx - margin:.2f}] x [{margin:.2f}, {sy - margin:.2f}]")
-        hit = point_in_obstacles(footprints, x, y, margin)
-        if hit:
-            raise ConfigError(f"{where}: {key}: ({x}, {y}) is inside or within {margin:.2f} m of {hit}; "
-                              "expected a pose in free space")
-    i = unreachable_goal(s)
-    if i is not None:
-        before = "start" if i == 0 else f"goals[{i - 1}]"
-        raise ConfigError(f"{where}: goals[{i}].pose: {s.goals[i].pose[:2]} cannot be reached from {before} "
-                          f"by a robot of {2 * margin:.2f} m width; expected a goal connected by free floor")

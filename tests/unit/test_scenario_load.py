@@ -1,5 +1,6 @@
-"""Scenario files: each kind of mistake is one line naming the file, the key and what was expected;
-`zenav run` turns it into exit code 2 before any process starts. Profiles fill what a file leaves out."""
+"""common/scenario/load.py: scenario files by name or path; each kind of mistake is one line naming
+the file, the key and what was expected; `zenav run` turns it into exit code 2 before any process
+starts. Profiles fill what a file leaves out."""
 
 from __future__ import annotations
 
@@ -8,7 +9,10 @@ import textwrap
 import pytest
 
 from zenav.common.errors import ConfigError
-from zenav.common.scenario.params import NOISE_PROFILES, builtin_names, load
+from zenav.common.scenario.load import builtin_names, load
+from zenav.common.scenario.params import NOISE_PROFILES
+
+from tests.unit.scenario_files import DEFAULT_TEXT, load_error, write_file
 
 BASE = """
 name = "t"
@@ -146,7 +150,7 @@ def test_the_builtins_have_the_issues_shape():
 
 
 def test_zenav_run_exits_2_with_one_line_before_any_process_starts(tmp_path, capsys):
-    from zenav.processes.supervisor.shell import run
+    from zenav.processes.supervisor.shell import main as run
 
     out = tmp_path / "run"
     code = run(["--scenario", write(tmp_path, goal="[9.0, 3.0, 0.0]"), "--out", str(out), "--quiet"])
@@ -154,3 +158,65 @@ def test_zenav_run_exits_2_with_one_line_before_any_process_starts(tmp_path, cap
     assert code == 2
     assert len(err.splitlines()) == 1 and "mine.toml: goals[0].pose" in err
     assert not out.exists()
+
+
+# ---- the built-in default, edited -----------------------------------------------------------------
+def test_load_default_gives_the_validated_default_scenario():
+    s = load("default")
+    assert s.name == "default"
+    assert s.world.size_m == (14.0, 10.0)
+    assert len(s.world.shelves) == 2 and len(s.world.pallets) == 3 and len(s.world.forklifts) == 1
+    assert s.start_pose[:2] == (1.5, 1.5)
+    assert s.goal_poses[0][2] == pytest.approx(3.141592653589793)
+    assert s.source.endswith("default.toml")
+    assert s.robot.wheel_separation_m == 0.413 and s.robot.wheel_radius_m == 0.14
+    assert "default" in builtin_names()
+
+
+def test_a_copy_of_default_loads_from_a_path(tmp_path):
+    s = load(str(write_file(tmp_path, DEFAULT_TEXT, "copy.toml")))
+    assert s.world == load("default").world
+    assert s.source == str((tmp_path / "copy.toml").resolve())
+
+
+def test_goal_inside_an_obstacle_names_the_goal_and_the_obstacle(tmp_path):
+    text = DEFAULT_TEXT.replace("pose = [2.0, 8.6, 180.0]", "pose = [5.0, 3.5, 0.0]")
+    msg = load_error(write_file(tmp_path, text))
+    assert msg.startswith("broken.toml: goals[0].pose: (5.0, 3.5) is inside or within")
+    assert "shelf_0" in msg
+
+
+def test_goal_off_the_map_names_the_goal(tmp_path):
+    text = DEFAULT_TEXT.replace("pose = [2.0, 8.6, 180.0]", "pose = [20.0, 5.0, 0.0]")
+    msg = load_error(write_file(tmp_path, text))
+    assert msg.startswith("broken.toml: goals[0].pose: (20.0, 5.0) is off the map")
+
+
+def test_start_too_close_to_a_wall_is_off_the_map(tmp_path):
+    text = DEFAULT_TEXT.replace("start = [1.5, 1.5, 0.0]", "start = [0.1, 1.5, 0.0]")
+    assert load_error(write_file(tmp_path, text)).startswith("broken.toml: start: (0.1, 1.5) is off the map")
+
+
+def test_invalid_toml_names_the_file(tmp_path):
+    assert load_error(write_file(tmp_path, "name = \n")).startswith("broken.toml: not valid TOML")
+
+
+def test_bad_enumerated_value_names_the_key(tmp_path):
+    path = write_file(tmp_path, DEFAULT_TEXT + "\n[planner]\nplanner = 'dijkstra'\n")
+    assert load_error(path).startswith("broken.toml: planner.planner: expected rrtconnect")
+
+
+def test_unknown_scenario_name_raises_config_error_listing_builtins():
+    with pytest.raises(ConfigError, match=r"unknown scenario 'no_such_place'; built-ins: .*default"):
+        load("no_such_place")
+
+
+def test_missing_scenario_file_raises_config_error(tmp_path):
+    with pytest.raises(ConfigError, match="does not exist"):
+        load(str(tmp_path / "nothing.toml"))
+
+
+def test_load_applies_overrides_and_validates_them():
+    assert load("default", {"mapper.resolution_m": 0.1}).mapper.resolution_m == 0.1
+    with pytest.raises(ConfigError, match=r"goals\[0\]\.pose|start"):
+        load("default", {"start": [5.0, 3.5, 0.0]})

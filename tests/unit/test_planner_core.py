@@ -1,100 +1,28 @@
-"""Planner core: footprint checks against the grid, OMPL and A* plans, replanning."""
+"""processes/planner/core.py: plan_path with every planner keeps the footprint clear (checked by brute
+force on synthetic costmaps: a room filled cell by cell, a wall with a gap), prefers room and gives
+it up where a gap is narrow; PlannerCore's replanning rules and the stretch a moving robot keeps."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from zenav.common.footprint import (GridFootprint, clearances_to_cells, cover_overhang_m, distance_field,
-                              footprint_clearance_to_boxes, rectangle_corners)
-from zenav.common.grid import LETHAL, GridSpec
-from zenav.common.scenario.params import PlannerParams, RobotParams
-from zenav.processes.planner.shell import PlannerCore, plan_path
+from zenav.common.grid import LETHAL, UNKNOWN
+from zenav.common.scenario.params import PlannerParams
+from zenav.processes.planner.core import PlannerCore, plan_path
 
-ROBOT = RobotParams()
-RES = 0.05
+from tests.unit.planner_maps import (GAP, GOAL, GRID, ROBOT, START, WALL_CLOSED, WALLS_WITH_GAP, check_plan,
+                                     costmap, empty_grid, fill, footprint, params, wall_with_gap)
 
 
-def empty_grid(size_m=(8.0, 6.0)) -> tuple[np.ndarray, GridSpec]:
-    grid = GridSpec.covering(size_m, RES, margin_m=0.0)
-    cost = np.zeros(grid.shape, np.int8)
-    cost[0, :] = cost[-1, :] = cost[:, 0] = cost[:, -1] = LETHAL  # walls all round
-    return cost, grid
+def core(**kw) -> PlannerCore:
+    return PlannerCore(params(**kw), ROBOT, seed=1)
 
 
-def fill(cost, grid, x0, x1, y0, y1):
-    """Mark the cells whose centres lie in [x0, x1] x [y0, y1] lethal."""
-    xs = grid.cell_center(np.arange(grid.width), np.zeros(grid.width, int))[:, 0]
-    ys = grid.cell_center(np.zeros(grid.height, int), np.arange(grid.height))[:, 1]
-    cols = np.nonzero((xs >= x0) & (xs <= x1))[0]
-    rows = np.nonzero((ys >= y0) & (ys <= y1))[0]
-    cost[np.ix_(rows, cols)] = LETHAL
-
-
-def footprint(cost, grid) -> GridFootprint:
-    return GridFootprint(distance_field(cost, grid.resolution_m), grid, ROBOT.length_m, ROBOT.width_m)
-
-
-def exact_clearance(pose, cost, grid) -> float:
-    """Brute force: distance from the rotated rectangle to every lethal cell's square."""
-    rows, cols = np.nonzero(cost == LETHAL)
-    lo = np.column_stack((cols, rows)) * grid.resolution_m + grid.origin_xy
-    squares = [np.array([[x, y], [x + RES, y], [x + RES, y + RES], [x, y + RES]]) for x, y in lo]
-    return float(footprint_clearance_to_boxes(np.array([pose]), ROBOT.length_m, ROBOT.width_m, squares)[0])
-
-
-def test_rotating_the_footprint_changes_whether_a_cell_is_hit():
-    cost, grid = empty_grid()
-    fill(cost, grid, 4.36, 4.39, 3.0, 3.04)  # one cell, its near edge 0.35 m ahead of (4, 3.025)
-    fp = footprint(cost, grid)
-    assert fp.clearance(4.0, 3.025, 0.0) < 0  # along the 0.73 m length: inside
-    assert fp.clearance(4.0, 3.025, math.pi / 2) > 0  # across the 0.50 m width: clear
-    assert exact_clearance((4.0, 3.025, 0.0), cost, grid) == 0.0
-    assert exact_clearance((4.0, 3.025, math.pi / 2), cost, grid) == pytest.approx(0.35 - 0.2495)
-
-
-def test_grid_clearance_is_never_optimistic_and_at_most_a_cover_and_a_cell_pessimistic():
-    cost, grid = empty_grid((4.0, 4.0))
-    cost[:] = 0  # no walls: one block only keeps the brute force small
-    fill(cost, grid, 1.8, 2.2, 1.0, 1.3)
-    fp = footprint(cost, grid)
-    rng = np.random.default_rng(3)
-    excess = cover_overhang_m(ROBOT.length_m, ROBOT.width_m)  # the discs' reach beyond the ends
-    assert 0.1 < excess < 0.2
-    for _ in range(60):
-        pose = (rng.uniform(1.0, 3.0), rng.uniform(1.6, 3.0), rng.uniform(-math.pi, math.pi))
-        grid_c, exact = fp.clearance(*pose), exact_clearance(pose, cost, grid)
-        assert grid_c <= exact + 1e-9
-        assert grid_c >= exact - excess - RES * math.sqrt(2) - 1e-9
-    poses = np.array([(2.0, 2.0, 0.3), (1.5, 2.5, -1.0)])
-    assert np.allclose(fp.clearances(poses), [fp.clearance(*p) for p in poses])
-
-
-def test_box_distance_matches_a_sampled_boundary():
-    box = rectangle_corners((3.0, 1.0, 0.4), 1.0, 0.6)
-    pose = (1.6, 1.9, 1.1)
-    d = footprint_clearance_to_boxes(np.array([pose]), ROBOT.length_m, ROBOT.width_m, [box])[0]
-    robot = rectangle_corners(pose, ROBOT.length_m, ROBOT.width_m)
-
-    def boundary(c):
-        t = np.linspace(0, 1, 400)[:, None]
-        return np.vstack([a + t * (b - a) for a, b in zip(c, np.roll(c, -1, axis=0))])
-
-    a, b = boundary(robot), boundary(box)
-    sampled = np.min(np.linalg.norm(a[:, None] - b[None], axis=2))
-    assert d == pytest.approx(sampled, abs=5e-3)
-    assert footprint_clearance_to_boxes(np.array([(3.0, 1.0, 0.0)]), 0.7, 0.5, [box])[0] == 0.0
-
-
-def wall_with_gap(gap_y=(2.0, 4.0)):
-    cost, grid = empty_grid()
-    fill(cost, grid, 3.8, 4.2, 0.0, gap_y[0])
-    fill(cost, grid, 3.8, 4.2, gap_y[1], 6.0)
-    return cost, grid
-
-
+# ---- plan_path -----------------------------------------------------------------------------------
 @pytest.mark.parametrize("planner,model", [("rrtconnect", "se2"), ("rrtstar", "se2"), ("rrtconnect", "dubins"),
                                            ("rrtconnect", "reeds_shepp"), ("bitstar", "se2"),
                                            ("astar", "se2")])
@@ -124,6 +52,37 @@ def test_the_preferred_clearance_gives_way_to_the_minimum_in_a_narrow_gap():
     assert 0.1 <= path[:, 3].min() < 0.35
 
 
+@pytest.mark.parametrize("planner", ["rrtconnect", "astar"])
+def test_plan_through_a_gap_keeps_the_footprint_clear_of_the_wall(planner):
+    p = params(planner=planner)
+    fp = PlannerCore(p, ROBOT, seed=1).footprint(costmap(WALLS_WITH_GAP), GRID)
+    path, info = plan_path(fp, START, GOAL, p)
+    assert path is not None, info
+    check_plan(path, WALLS_WITH_GAP, p)
+    at_wall = np.abs(path[:, 0] - 5.0) < 0.1
+    assert at_wall.any() and np.all((path[at_wall, 1] > GAP[0]) & (path[at_wall, 1] < GAP[1]))
+    assert np.allclose(path[:, 3], fp.clearances(path[:, :3]))
+
+
+def test_unknown_cells_count_as_free():
+    p = params()
+    fp = core().footprint(costmap(WALLS_WITH_GAP, background=UNKNOWN), GRID)
+    path, _ = plan_path(fp, START, GOAL, p)
+    assert path is not None
+    check_plan(path, WALLS_WITH_GAP, p)
+    open_fp = core().footprint(costmap([], background=UNKNOWN), GRID)
+    straight, _ = plan_path(open_fp, START, GOAL, p)
+    length = np.linalg.norm(np.diff(straight[:, :2], axis=0), axis=1).sum()
+    assert length < 1.1 * math.dist(START[:2], GOAL[:2])
+
+
+def test_no_plan_exists_through_a_closed_wall():
+    p = params(solve_time_s=0.2)
+    path, _ = plan_path(core(solve_time_s=0.2).footprint(costmap(WALL_CLOSED), GRID), START, GOAL, p)
+    assert path is None
+
+
+# ---- PlannerCore ---------------------------------------------------------------------------------
 def test_no_path_is_a_status_and_the_old_plan_is_kept_until_a_new_one_exists():
     cost, grid = empty_grid()
     core = PlannerCore(PlannerParams(check_budget=5000), ROBOT, seed=1)
@@ -152,22 +111,6 @@ def test_a_plan_that_becomes_blocked_is_replaced_by_one_around_the_obstacle():
     assert (result.status, result.reason) == ("replanned", "plan blocked")
     assert result.path[:, 3].min() >= core.params.clearance_m - 1e-9
     assert footprint(cost, grid).clearances(result.path[:, :3]).min() >= core.params.clearance_m - 1e-9
-
-
-def test_clearance_to_new_cells_updates_a_plan_exactly_as_a_fresh_field_would():
-    rng = np.random.default_rng(3)
-    cost, grid = empty_grid()
-    poses = np.column_stack((rng.uniform(0.5, 7.5, 300), rng.uniform(0.5, 5.5, 300), rng.uniform(-3, 3, 300)))
-    poses[:5, :2] = (-1.0, 3.0)  # the cover leaves the grid: -1, as on the field
-    old = footprint(cost, grid).clearances(poses)
-    grown = cost.copy()
-    for _ in range(5):
-        fill(grown, grid, *sorted(rng.uniform(0.5, 7.5, 2)), *sorted(rng.uniform(0.5, 5.5, 2)))
-    rows, cols = np.nonzero((grown == LETHAL) & (cost != LETHAL))
-    near = clearances_to_cells(poses, np.column_stack((cols, rows)), grid, ROBOT.length_m, ROBOT.width_m)
-    assert np.allclose(np.minimum(old, near), footprint(grown, grid).clearances(poses))
-    assert np.all(np.minimum(old, near)[:5] == -1.0)
-    assert np.all(clearances_to_cells(poses, np.zeros((0, 2)), grid, ROBOT.length_m, ROBOT.width_m) == np.inf)
 
 
 def test_the_plan_check_needs_no_distance_field_until_the_plan_is_blocked():
@@ -224,22 +167,53 @@ def test_a_moving_robot_keeps_the_stretch_it_cannot_stop_before():
     assert np.allclose(standing.update(cost, grid, pose, goal, v=0.0).path[0, :2], pose[:2], atol=0.06)
 
 
-def test_the_clearance_objective_trades_length_for_room_around_a_corner():
-    """RRT* with path length alone hugs the wall's end; with the costmap cost it keeps off it."""
-    from ompl import util as ou
+def test_planner_core_keeps_a_clear_plan_and_replans_when_a_new_costmap_blocks_it():
+    pc = core()
+    first = pc.update(costmap([]), GRID, START, GOAL)
+    assert (first.status, first.reason) == ("replanned", "no plan")
+    assert pc.update(costmap([]), GRID, START, GOAL).status == "ok"
+    # the first plan crossed x = 5 low down, where the wall now stands
+    crossing = np.abs(first.path[:, 0] - 5.0) < 0.2
+    assert crossing.any() and np.all(first.path[crossing, 1] < GAP[0])
+    blocked = pc.update(costmap(WALLS_WITH_GAP), GRID, START, GOAL)
+    assert (blocked.status, blocked.reason) == ("replanned", "plan blocked")
+    check_plan(blocked.path, WALLS_WITH_GAP, pc.params)
+    assert pc.path is blocked.path and pc.plans == 2
 
-    cost, grid = empty_grid()
-    fill(cost, grid, 3.8, 4.2, 0.0, 3.2)  # a wall from the south, open above y = 3.2
-    fp = footprint(cost, grid)
-    start, goal = (1.5, 1.5, 0.0), (6.5, 1.5, 0.0)
-    found = {}
-    for weight in (0.0, 4.0):
-        ou.RNG.setSeed(11)
-        params = PlannerParams(planner="rrtstar", check_budget=30000, clearance_cost_weight=weight)
-        path, info = plan_path(fp, start, goal, params)
-        assert path is not None, info
-        found[weight] = path
-    near = {w: float(p[:, 3].min()) for w, p in found.items()}
-    length = {w: float(np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1).sum()) for w, p in found.items()}
-    assert near[4.0] > near[0.0] + 0.1, near
-    assert length[4.0] > length[0.0], length  # the room is paid for in length
+
+def test_planner_core_keeps_the_old_plan_when_replanning_fails():
+    pc = core()
+    assert pc.update(costmap(WALLS_WITH_GAP), GRID, START, GOAL).status == "replanned"
+    old = pc.path.copy()
+    # solve_time_s is a cap on the CPU time: short, only for the queries that must fail
+    pc.params = dataclasses.replace(pc.params, solve_time_s=0.2)
+    result = pc.update(costmap(WALL_CLOSED), GRID, START, GOAL)
+    assert (result.status, result.reason) == ("failed", "plan blocked")
+    assert np.array_equal(result.path, old) and np.array_equal(pc.path, old)
+    assert pc.failures == 1 and pc.plans == 2
+    again = pc.update(costmap(WALL_CLOSED), GRID, START, GOAL)
+    assert again.status == "failed" and pc.failures == 2
+
+
+def test_planner_core_replans_for_a_new_goal_and_when_off_the_plan():
+    pc = core()
+    pc.update(costmap([]), GRID, START, GOAL)
+    moved = (START[0] + 1.0, START[1] + 1.5, 0.0)
+    off = pc.update(costmap([]), GRID, moved, GOAL)
+    assert (off.status, off.reason) == ("replanned", "off the plan")
+    assert np.allclose(off.path[0, :2], moved[:2], atol=1e-6)
+    new_goal = (8.5, 6.0, math.pi / 2)
+    result = pc.update(costmap([]), GRID, moved, new_goal)
+    assert (result.status, result.reason) == ("replanned", "new goal")
+    assert pc.goal == new_goal and result.path[-1, 2] == pytest.approx(math.pi / 2)
+
+
+def test_a_new_goal_while_driving_keeps_the_stretch_ahead_of_the_robot_not_the_plans_start():
+    pc = core()
+    pc.update(costmap([]), GRID, START, GOAL)
+    mid = pc.path[len(pc.path) // 2]
+    pose = (float(mid[0]), float(mid[1]), float(mid[2]))
+    result = pc.update(costmap([]), GRID, pose, (8.5, 6.0, math.pi / 2), v=0.8)
+    assert (result.status, result.reason) == ("replanned", "new goal")
+    # the committed head is what the robot drives before it could stop: it starts where it is
+    assert np.hypot(*(result.path[0, :2] - mid[:2])) < 0.1
