@@ -1,3 +1,3 @@
-from zenav.processes.supervisor.shell import cli
+from zenav.processes.cli import main
 
-raise SystemExit(cli())
+raise SystemExit(main())

@@ -1,0 +1,84 @@
+"""`zenav COMMAND [flags]`: the one command line of the project.
+
+Each command lives in its own module, imported only when it is used, so that `zenav scenarios`
+loads neither the bus nor the viewer.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from zenav.common.protocol.topics import PROCESSES
+
+USAGE = """usage: zenav COMMAND [flags]
+  run        run a scenario end to end and record it (zenav run --help)
+  scenarios  list the built-in scenarios
+  process    run one process of the pipeline: zenav process NAME --connect tcp/HOST:PORT
+  compare    the study's comparison of the three estimators, as a report
+  replay     feed a recording to the processes again and compare what they publish
+  diff       two runs' summaries and per-topic divergence side by side
+  bench      the benchmark: real-time factor, latencies, per-operation costs"""
+
+# name -> "module:function(argv)"
+COMMANDS = {"run": "zenav.processes.supervisor.shell:main",
+            "scenarios": "zenav.processes.cli:scenarios_command",
+            "process": "zenav.processes.cli:process_command",
+            "compare": "zenav.processes.tools.compare:main",
+            "replay": "zenav.processes.tools.replay:main",
+            "diff": "zenav.processes.tools.replay:diff_main",
+            "bench": "zenav.processes.tools.bench:main"}
+
+
+def main(argv=None) -> int:
+    """0 on success; 2 on no command, an unknown one, or bad flags (one line on stderr)."""
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ("-h", "--help"):
+        print(USAGE)
+        return 0 if argv else 2
+    command, rest = argv[0], argv[1:]
+    if command not in COMMANDS:
+        print(f"zenav: unknown command {command!r}\n{USAGE}", file=sys.stderr)
+        return 2
+    module, function = COMMANDS[command].split(":")
+    return getattr(importlib.import_module(module), function)(rest)
+
+
+def scenarios_command(argv=None) -> int:
+    """`zenav scenarios`: the built-ins, a line each; `--export-grid NAME OUT.npy|OUT.pgm` writes a
+    scenario's ground-truth grid (common/scenario/world.py export_grid)."""
+    from zenav.common.errors import ConfigError
+    from zenav.common.scenario.load import builtin_names, load
+
+    p = argparse.ArgumentParser(prog="zenav scenarios", description="List the built-in scenarios.")
+    p.add_argument("--export-grid", nargs=2, metavar=("SCENARIO", "OUT"),
+                   help="write the ground-truth occupancy grid (.npy bool, or .pgm image)")
+    p.add_argument("--resolution", type=float, default=0.05, help="[m] cell size of the exported grid")
+    args = p.parse_args(argv)
+    if args.export_grid:
+        from zenav.common.scenario.world import export_grid
+
+        try:
+            grid = export_grid(load(args.export_grid[0]), args.export_grid[1], args.resolution)
+        except (ConfigError, OSError) as exc:
+            print(f"zenav scenarios: {exc}", file=sys.stderr)
+            return 2
+        print(f"{args.export_grid[1]}: {grid.shape[1]} x {grid.shape[0]} cells of {args.resolution} m, "
+              f"{int(grid.sum())} occupied")
+        return 0
+    for name in builtin_names():
+        try:
+            s = load(name)
+            print(f"{name:<14} {s.description}")
+        except ConfigError as exc:
+            print(f"{name:<14} INVALID: {exc}")
+    return 0
+
+
+def process_command(argv) -> int:
+    """`zenav process NAME [flags]`: one process of the pipeline, e.g. on another host."""
+    if not argv or argv[0] not in PROCESSES:
+        print(f"zenav process: expected one of {', '.join(PROCESSES)}", file=sys.stderr)
+        return 2
+    return importlib.import_module(f"zenav.processes.{argv[0]}.shell").main(argv[1:])

@@ -1,0 +1,149 @@
+"""Watching a run: what the supervisor hears on the bus (events, ground truth, liveliness and
+readiness tokens), and the loop that waits for the end of the run.
+
+The bus's callbacks feed a `Monitor` from their own threads; `watch` runs on the main thread until
+an end event (arrived, collision, timeout), a crash the run cannot survive, or the stop event.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+
+import numpy as np
+
+from zenav.common.errors import CodecError, MessageRejected
+from zenav.common.protocol import messages
+from zenav.common.protocol.codec import decode
+from zenav.common.protocol.topics import TOPICS
+
+READY_TIMEOUT_S = 60.0  # [s] wall for every process to join the mesh and declare itself ready
+STOP_GRACE_S = 10.0  # [s] wall a process gets to finish its recording after SIGINT
+END_KINDS = ("collision", "arrived", "timeout")  # in this order: a collision outranks an arrival
+PROGRESS_EVERY_S = 1.0  # [s] wall between progress lines
+
+
+class Monitor:
+    """What the supervisor learns from the bus while the run goes on (callback threads).
+
+    drops: counts and logs undecodable messages (`drop(key, reason)`).
+    """
+
+    def __init__(self, drops):
+        self.lock = threading.Lock()
+        self.ended = threading.Event()
+        self.events: list[dict] = []
+        self.goal_index = 0  # the goal the robot is driving to, from the controller's waypoint events
+        self.gt: tuple[int, np.ndarray] | None = None
+        self.drops = drops
+        self.alive: set[str] = set()
+        self.ready: set[str] = set()
+        self.vanished: list[str] = []
+        self._reported = 0  # how many of `vanished` were logged
+
+    def on_event(self, raw: bytes) -> None:
+        try:
+            body = messages.event_fields(decode(raw, TOPICS["events"].msgtype))
+        except (CodecError, MessageRejected) as exc:
+            self.drops.drop("events", str(exc))
+            return
+        with self.lock:
+            self.events.append(body)
+            if body["kind"] == "waypoint" and isinstance(body.get("index"), int):
+                self.goal_index = max(self.goal_index, body["index"])
+        if body["kind"] in END_KINDS:
+            self.ended.set()
+
+    def on_gt(self, raw: bytes) -> None:
+        try:
+            msg = decode(raw, TOPICS["ground_truth/odom"].msgtype)
+            state = messages.odometry_state(msg)
+        except (CodecError, MessageRejected) as exc:
+            self.drops.drop("ground_truth/odom", str(exc))
+            return
+        with self.lock:
+            self.gt = (messages.stamp_ns(msg), state)
+
+    def on_ready(self, name: str, ready: bool) -> None:
+        with self.lock:
+            (self.ready.add if ready else self.ready.discard)(name)
+
+    def on_alive(self, name: str, alive: bool) -> None:
+        with self.lock:
+            if alive:
+                self.alive.add(name)
+            elif name in self.alive:
+                self.alive.discard(name)
+                self.vanished.append(name)
+
+    def end_kind(self) -> str | None:
+        """The end event heard, if any (waits up to 20 ms for one)."""
+        if not self.ended.wait(0.02):
+            return None
+        with self.lock:
+            kinds = [e["kind"] for e in self.events]
+        return next((kind for kind in END_KINDS if kind in kinds), None)
+
+    def newly_vanished(self) -> list[str]:
+        """The processes whose liveliness token went away since the last call."""
+        with self.lock:
+            vanished, self._reported = self.vanished[self._reported:], len(self.vanished)
+        return vanished
+
+    def ready_among(self, names: set[str]) -> set[str]:
+        with self.lock:
+            return names & self.ready
+
+
+def watch(monitor: Monitor, restarts, stop: threading.Event, log, progress=None) -> str:
+    """Until an end event: crashed processes restarted (`restarts`, see restart.py), a progress line
+    now and then (`progress(now)`, or none), vanished tokens logged. Returns the run's outcome."""
+    last_print = 0.0
+    while not stop.is_set():
+        kind = monitor.end_kind()
+        if kind is not None:
+            return kind
+        for name in monitor.newly_vanished():
+            log.warning("%s vanished (its liveliness token is gone)", name)
+        now = time.monotonic()
+        outcome = restarts.check_exits(now)
+        if outcome is not None:
+            return outcome
+        restarts.respawn_due(now)
+        restarts.rejoin(monitor.ready_among(restarts.awaiting_ready))
+        now = time.monotonic()
+        if progress is not None and now - last_print > PROGRESS_EVERY_S and monitor.gt is not None:
+            last_print = now
+            progress(monitor.gt, now)
+    return "interrupted"
+
+
+def print_progress(gt: tuple[int, np.ndarray], goal_xy: tuple[float, float], now: float,
+                   wall0: float) -> None:
+    """One progress line, over the last: sim time, position, distance to the last goal, speed-up."""
+    ns, s = gt
+    t = ns / 1e9
+    gx, gy = goal_xy
+    print(f"\r  t={t:6.1f} s  pos=({s[0]:5.2f}, {s[1]:5.2f})  to goal {np.hypot(gx - s[0], gy - s[1]):5.2f} m"
+          f"  {t / (now - wall0):5.1f}x real time", end="", file=sys.stderr, flush=True)
+
+
+def died_at_start(procs, log) -> bool:
+    """True (and logged) when one of the local processes exited before the run started."""
+    dead = [n for n, p in procs.items() if p.poll() is not None]
+    if dead:
+        log.error("%s exited during start-up (see its .log in the run folder)", ", ".join(dead))
+    return bool(dead)
+
+
+def wait_gone(monitor: Monitor, names: list[str], log) -> None:
+    """Up to STOP_GRACE_S for the processes started elsewhere to leave the bus."""
+    deadline = time.monotonic() + STOP_GRACE_S
+    while time.monotonic() < deadline:
+        with monitor.lock:
+            left = set(names) & monitor.alive
+        if not left:
+            return
+        time.sleep(0.05)
+    log.warning("%s did not leave the bus within %.0f s", ", ".join(sorted(left)), STOP_GRACE_S)
