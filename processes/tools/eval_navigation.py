@@ -1,7 +1,8 @@
-"""Issue 6's acceptance check: N seeded start/goal pairs in a scenario's free space, one `zenav run`
-each (driving with the EKF), and the figures that decide it, per run and over all runs.
+"""Navigation over many start/goal pairs: N seeded pairs in a scenario's free space, one `zenav run`
+each (driving with the EKF), and the figures that judge it, per run and over all runs.
 
-    python processes/tools/eval_navigation.py --pairs 20 --out /tmp/me/eval [--scenario default] [--set K=V]
+    python -m zenav.processes.tools.eval_navigation --pairs 20 --out /tmp/me/eval [--scenario default]
+        [--set K=V]
 
 Pairs are drawn with numpy's default_rng(seed): x, y uniform on the floor, heading uniform, kept
 when the circumscribed circle plus `--margin` m is clear of every solid and start and goal are at
@@ -19,12 +20,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from zenav.common.scenario.params import load  # noqa: E402
-from zenav.common.scenario.world import obstacle_footprints, point_in_obstacles  # noqa: E402
+from zenav.common.scenario.load import load
+from zenav.common.scenario.world import obstacle_footprints, point_in_obstacles
+from zenav.processes.tools import REPO
 
 
 def draw_pairs(scenario, n: int, seed: int, margin_m: float) -> list[tuple[tuple, tuple]]:
@@ -58,7 +56,7 @@ def run_one(scenario: str, start, goal, out: Path, sets: list[str], timeout_s: f
     for s in sets:
         cmd += ["--set", s]
     env = dict(os.environ, RERUN_ANALYTICS="0")
-    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout_s)
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout_s)
     if not (out / "summary.json").exists():
         return {"rc": proc.returncode, "error": proc.stderr[-400:]}
     return dict(_read(out), rc=proc.returncode)

@@ -24,8 +24,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
-import socket
 import subprocess
 import sys
 import tempfile
@@ -39,18 +37,17 @@ from zenav.common.runtime.bus import Bus, wait_until_matched
 from zenav.common.protocol.clock import ns_to_tick
 from zenav.common.protocol.codec import decode
 from zenav.common.errors import CodecError, MessageRejected, ZenavError
-from zenav.common.runtime.node import READY_PREFIX, parse_set
-from zenav.common.recording.reader import (TopicReport, compare_topic, first_divergence, load_run,
-                              topic_hashes)
-from zenav.common.scenario.params import load
+from zenav.common.runtime.barrier import READY_PREFIX
+from zenav.common.runtime.flags import parse_set
+from zenav.common.runtime.spawn import free_port, process_command, stop_all
+from zenav.common.recording.compare import TopicReport, compare_topic, first_divergence, topic_hashes
+from zenav.common.recording.reader import load_run
+from zenav.common.scenario.load import load
 from zenav.common.protocol.topics import (ESTIMATE_MODES, PROCESSES, SUPERVISOR, TOPICS, inputs_of, published_by,
                            runs_at)
+from zenav.processes.tools import REPO
 
 DOWNSTREAM = ("estimator", "mapper", "planner", "controller")
-REPO = Path(__file__).resolve().parents[1]
-GOLDEN_DIR = REPO / "recordings" / "golden"
-GOLDEN_RECIPES = GOLDEN_DIR / "recipes.json"
-GOLDEN_KEEP = ("*.mcap", "scenario.json", "summary.json")  # what a golden recording needs
 READY_TIMEOUT_S = 60.0
 RESEND_EVERY_S = 0.5  # [s] wall: re-publish tick k's clock while its outputs are missing
 STOP_GRACE_S = 10.0
@@ -80,6 +77,8 @@ def replay_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = replay_parser().parse_args(argv)
     if args.refresh_golden is not None:
+        from zenav.processes.tools.golden import refresh_golden  # it replays through this main
+
         return refresh_golden(args.refresh_golden)
     if args.run is None:
         print("zenav replay: expected a run folder, e.g. zenav replay recordings/golden/default-5s",
@@ -201,7 +200,7 @@ class Player:
 
     def run(self) -> str | None:
         """None when every tick went through, else a one-line reason."""
-        endpoint = f"tcp/127.0.0.1:{_free_port()}"
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
         bus = Bus.open(listen=[endpoint], namespace=self.rec.namespace or "carter")
         procs: dict[str, subprocess.Popen] = {}
         try:
@@ -228,15 +227,12 @@ class Player:
                 return "the replayed processes never subscribed to the fed topics"
             return self._feed(pubs, procs)
         finally:
-            _stop(procs)
+            stop_all(procs, STOP_GRACE_S)
             bus.close()
 
     def _spawn(self, name: str, endpoint: str) -> subprocess.Popen:
-        cmd = [sys.executable, "-m", f"zenav.processes.{name}", "--scenario", str(self.scenario_path),
-               "--connect", endpoint, "--drive-with", self.drive_with, "--out", str(self.out),
-               "--recording-id", f"replay-{os.getpid()}", "--namespace", self.rec.namespace or "carter"]
-        for item in self.sets:
-            cmd += ["--set", item]
+        cmd = process_command(name, str(self.scenario_path), endpoint, self.drive_with, str(self.out),
+                              f"replay-{os.getpid()}", self.rec.namespace or "carter", self.sets)
         logf = open(self.out / f"{name}.log", "w")
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
         return subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, cwd=REPO, env=env,
@@ -281,25 +277,6 @@ class Player:
             self.tick_wall_s.append(time.monotonic() - t0)
             self.last_tick = k
         return None
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _stop(procs: dict) -> None:
-    for p in procs.values():
-        if p.poll() is None:
-            p.send_signal(2)  # SIGINT: each finishes its MCAP
-    deadline = time.monotonic() + STOP_GRACE_S
-    for p in procs.values():
-        try:
-            p.wait(max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
 
 
 def compare_replay(rec, out: Path, processes, last_tick: int, tol: float) -> list[TopicReport]:
@@ -394,56 +371,6 @@ def diff_main(argv=None) -> int:
     first = first_divergence(reports)
     print(f"FIRST DIVERGENCE: {first.line('A', 'B')}" if first else "every common topic is identical")
     return 0 if first is None else 1
-
-
-# ---- golden recordings --------------------------------------------------------------------------
-def refresh_golden(names: list[str]) -> int:
-    """Re-record golden recordings from recipes.json ({name: [zenav run flags]}), keep only what
-    replay needs, and print the old and new summary figures side by side."""
-    recipes = json.loads(GOLDEN_RECIPES.read_text())
-    unknown = sorted(set(names) - set(recipes))
-    if unknown:
-        print(f"zenav replay --refresh-golden: unknown {unknown[0]!r}; known: {', '.join(recipes)}",
-              file=sys.stderr)
-        return 2
-    env = dict(os.environ, RERUN_ANALYTICS="0",
-               PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
-    for name in names or list(recipes):
-        with tempfile.TemporaryDirectory(prefix=f"zenav-golden-{name}-") as tmp:
-            fresh = Path(tmp) / name
-            cmd = [sys.executable, "-m", "zenav.processes.supervisor", "run", "--out", str(fresh), "--quiet",
-                   *recipes[name]]
-            print(f"{name}: {' '.join(recipes[name])}")
-            done = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True)
-            if not (fresh / "summary.json").is_file():
-                print(f"{name}: the run failed (exit {done.returncode}):\n{done.stderr[-2000:]}",
-                      file=sys.stderr)
-                return 1
-            new = json.loads((fresh / "summary.json").read_text())
-            if new["interrupted"]:
-                logs = "".join(f.read_text()[-600:] for f in sorted(fresh.glob("*.log")))
-                print(f"{name}: the run ended with {new['outcome']!r}; golden not refreshed\n{logs}",
-                      file=sys.stderr)
-                return 1
-            target = GOLDEN_DIR / name
-            old_summary = target / "summary.json"
-            old = json.loads(old_summary.read_text()) if old_summary.is_file() else {}
-            if target.exists():
-                lines, _, _ = diff_runs(target, fresh)
-                print("\n".join(summary_table(old, new, "old", "new")))
-                print("\n".join(lines))
-                shutil.rmtree(target)
-            target.mkdir(parents=True)
-            for pattern in GOLDEN_KEEP:
-                for f in fresh.glob(pattern):
-                    shutil.copy2(f, target / f.name)
-            size = sum(f.stat().st_size for f in target.iterdir())
-            print(f"{name}: refreshed ({size / 1e6:.2f} MB); replaying it once to check")
-            if main([str(target), "--out", str(Path(tmp) / "replay")]) != 0:
-                print(f"{name}: the fresh recording does not replay to itself: a process is not "
-                      "deterministic in lockstep", file=sys.stderr)
-                return 1
-    return 0
 
 
 if __name__ == "__main__":

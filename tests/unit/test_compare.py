@@ -1,11 +1,10 @@
-"""processes/tools/compare.py: ATE, RPE (evo's definitions), association, the tables and the HTML."""
+"""processes/tools/compare.py: ATE, RPE (evo's definitions), association."""
 
 import math
 
 import numpy as np
 import pytest
-
-from zenav.processes.tools.compare import associate, ate_m, cell, md_to_html, rpe_m, rpe_pairs, se2, stats
+from zenav.processes.tools.compare import associate, ate_m, rpe_m, rpe_pairs, se2
 
 
 def straight(n: int, step: float) -> np.ndarray:
@@ -40,18 +39,3 @@ def test_rpe_sees_a_heading_error_but_not_a_constant_offset():
 def test_associate_pairs_equal_stamps_only():
     i, j = associate(np.array([0.0, 1.0, 2.0, 3.0]), np.array([1.0, 2.0005, 3.5]))
     assert i.tolist() == [1, 2] and j.tolist() == [0, 1]
-
-
-def test_stats_and_cells_show_mean_and_spread_over_seeds():
-    s = stats([1.0, 3.0, None])
-    assert s["mean"] == 2.0 and s["std"] == 1.0 and s["values"] == [1.0, 3.0, None]
-    assert cell(s, ".2f") == "2.00 ± 1.00"
-    assert cell(stats([0.5]), ".2f") == "0.50"
-    assert cell(stats([None]), ".2f") == "n/a"
-
-
-def test_html_has_the_tables_and_embeds_the_pictures(tmp_path):
-    (tmp_path / "a.png").write_bytes(b"\x89PNG fake")
-    page = md_to_html(["# T", "", "| a | b |", "|---|---|", "| 1 | 2 |", "", "![cap](a.png)"], tmp_path)
-    assert "<h1>T</h1>" in page and "<th>a</th>" in page and "<td>2</td>" in page
-    assert "data:image/png;base64,iVBORyBmYWtl" in page

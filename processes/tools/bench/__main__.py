@@ -1,0 +1,3 @@
+from zenav.processes.tools.bench.cli import main
+
+raise SystemExit(main())

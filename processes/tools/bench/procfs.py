@@ -1,0 +1,108 @@
+"""CPU time and memory of the supervisor and its children, read from /proc while a run goes on."""
+
+from __future__ import annotations
+
+import os
+import re
+import threading
+import time
+from collections import defaultdict
+from pathlib import Path
+
+
+def _clk_tck() -> int:
+    return os.sysconf("SC_CLK_TCK")
+
+
+def children(pid: int) -> list[int]:
+    """The pids of pid's children, over all its threads."""
+    out = []
+    for task in Path(f"/proc/{pid}/task").glob("*/children"):
+        try:
+            out += [int(x) for x in task.read_text().split()]
+        except OSError:
+            pass
+    return out
+
+
+def proc_sample(pid: int) -> dict | None:
+    """cpu_s (utime + stime), rss_mb, hwm_mb and the process name (`-m processes.X` -> X) of pid."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        status = Path(f"/proc/{pid}/status").read_text()
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return None
+    fields = stat[stat.rindex(")") + 2:].split()
+    cpu = (int(fields[11]) + int(fields[12])) / _clk_tck()  # utime, stime: fields 14, 15 of stat
+    mem = {k: int(v.split()[0]) / 1024 for k, v in
+           (line.split(":", 1) for line in status.splitlines() if line.startswith(("VmHWM", "VmRSS")))}
+    name = next((c.decode().split(".")[-1] for c, prev in zip(cmd[1:], cmd) if prev == b"-m"), None)
+    if name is None:
+        return None  # not one of ours (a helper a library spawned, or a zombie)
+    return {"name": name, "cpu_s": cpu, "rss_mb": mem.get("VmRSS", 0.0), "hwm_mb": mem.get("VmHWM", 0.0),
+            "threads": thread_cpu(pid)}
+
+
+def thread_cpu(pid: int) -> dict[str, float]:
+    """CPU seconds by thread group: the Python main thread, the other Python threads (zenoh's
+    subscriber callbacks run on them), and native threads by name without their number (zenoh's
+    tx-/rx-/acc-, Rerun's batcher and writer)."""
+    out: dict[str, float] = defaultdict(float)
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            comm = (task / "comm").read_text().strip()
+            stat = (task / "stat").read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2:].split()
+        if task.name == str(pid):
+            group = "python main thread"
+        elif comm == "python" or comm.startswith("python"):
+            group = "python other threads (zenoh callbacks, BLAS)"
+        else:
+            group = re.sub(r"\d+$", "", comm)
+        out[group] += (int(fields[11]) + int(fields[12])) / _clk_tck()
+    return dict(out)
+
+
+class ProcSampler(threading.Thread):
+    """Samples the supervisor and its children every `period_s`; keeps the timeline."""
+
+    def __init__(self, pid: int, period_s: float = 0.2):
+        super().__init__(daemon=True)
+        self.pid, self.period_s = pid, period_s
+        self.timeline: list[tuple[float, dict[str, dict]]] = []
+        self.pids: dict[str, int] = {}
+        self.done = threading.Event()
+
+    def run(self) -> None:
+        while not self.done.is_set():
+            now = time.monotonic()
+            snap = {}
+            for pid in [self.pid] + children(self.pid):
+                s = proc_sample(pid)
+                if s is not None:
+                    snap[s["name"]] = s
+                    self.pids[s["name"]] = pid
+            if snap:
+                self.timeline.append((now, snap))
+            self.done.wait(self.period_s)
+
+    def cpu_between(self, name: str, t_a: float, t_b: float, thread: str | None = None) -> float | None:
+        """CPU seconds `name` (or one of its thread groups) used between wall times t_a and t_b,
+        from the samples inside, scaled to the whole interval."""
+        pts = [(t, s[name]["cpu_s"] if thread is None else s[name]["threads"].get(thread, 0.0))
+               for t, s in self.timeline if name in s]
+        inside = [p for p in pts if t_a <= p[0] <= t_b]
+        if len(inside) < 2:
+            return None
+        (ta, ca), (tb, cb) = inside[0], inside[-1]
+        return (cb - ca) * (t_b - t_a) / (tb - ta) if tb > ta else None
+
+    def last(self, name: str) -> dict | None:
+        """The latest sample of process `name`, or None when it was never seen."""
+        for _, s in reversed(self.timeline):
+            if name in s:
+                return s[name]
+        return None
