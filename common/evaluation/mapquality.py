@@ -1,19 +1,19 @@
 """How good is the map: the mapper's grid against the scenario's ground truth, and the forks test.
 
-Pure functions over arrays (the figures) plus `map_summary`, which reads a run folder's MCAP files
-(through zenav.common.recording.sinks) for the summary. Ground truth comes from zenav.common.scenario.world.ground_truth_grid: a
-cell is occupied when its centre lies inside an obstacle that overlaps the height band, the rule
-the mapper's cells follow.
+Arrays in, figures out: the maps and ground truth come from zenav.common.evaluation.series. Ground
+truth is zenav.common.scenario.world.ground_truth_grid: a cell is occupied when its centre lies
+inside an obstacle that overlaps the height band, the rule the mapper's cells follow.
 """
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
+from collections.abc import Iterable
 
 import numpy as np
 
 from zenav.common.grid import OCCUPIED, UNKNOWN, GridSpec
+from zenav.common.scenario.world import ground_truth_grid, solids
 
 FORK_NEAR_M = 1.0  # [m] the forks figure: every fork cell occupied before the robot is this close
 
@@ -109,44 +109,30 @@ def forks_figures(map_ticks: np.ndarray, fork_values: np.ndarray, gt_ticks: np.n
     }
 
 
-def map_summary(out: Path, scenario, namespace: str = "carter") -> dict:
+def map_figures(scenario, grid: GridSpec | None, ticks: np.ndarray, maps: Iterable[np.ndarray],
+                gt_ticks: np.ndarray, gt_xy: np.ndarray) -> dict:
     """The summary's `map` block: final-map figures against ground truth at the 2D LiDAR height and
-    over (0, robot top), and the forks figures when the scenario has forklifts."""
-    from zenav.common.protocol import messages
-    from zenav.common.protocol.clock import ns_to_tick
-    from zenav.common.protocol.codec import decode
-    from zenav.common.recording.sinks import read_mcap
-    from zenav.common.scenario.world import ground_truth_grid, solids
+    over (0, robot top), and the forks figures when the scenario has forklifts.
 
-    mcap = out / "mapper.mcap"
-    if not mcap.exists():
-        return {}
-    fork_solids = [s for s in solids(scenario) if "_fork_" in s.name]
-    ticks, fork_values, grid, last = [], [], None, None
-    for _, msgtype, log_ns, raw in read_mcap(mcap, [f"/{namespace}/map"]):
-        msg = decode(raw, msgtype)
-        if grid is None:
-            grid = GridSpec.of_message(msg)
-            fc, fr = solid_cells(fork_solids, grid)
-        last = messages.grid_array(msg)
-        ticks.append(ns_to_tick(log_ns))
-        fork_values.append(last[fr, fc])
+    grid: the maps' grid (None: no map, and no block); ticks (T,) and maps (T of (H, W) int8) the
+    mapper's grids in the order they were published; gt_xy (N, 2) [m] ground truth at gt_ticks (N,).
+    """
     if grid is None:
         return {}
+    fc, fr = solid_cells([s for s in solids(scenario) if "_fork_" in s.name], grid)
+    fork_values, last = [], None
+    for last in maps:
+        fork_values.append(last[fr, fc])
     rows, cols = gt_window(grid, scenario)
     final = last[rows, cols]
     h2d = scenario.sensors.lidar2d.mount_xyz_m[2]
-    top = scenario.robot.height_m
     res = grid.resolution_m
-    out_fig = {
+    out = {
         "map_updates": len(ticks),
         "lidar_plane": occupancy_figures(final, ground_truth_grid(scenario, res, (h2d, h2d))),
-        "up_to_robot_top": occupancy_figures(final, ground_truth_grid(scenario, res, (0.0, top))),
+        "up_to_robot_top": occupancy_figures(final, ground_truth_grid(scenario, res, (0.0, scenario.robot.height_m))),
     }
     if len(fc):
-        from zenav.common.evaluation.summary import read_states
-
-        gt_ticks, gt = read_states(out / "sim.mcap", "ground_truth/odom", namespace)
-        out_fig["forks"] = forks_figures(np.array(ticks), np.array(fork_values), gt_ticks, gt[:, :2],
-                                         grid.cell_center(fc, fr))
-    return out_fig
+        out["forks"] = forks_figures(np.asarray(ticks), np.array(fork_values), gt_ticks, gt_xy,
+                                     grid.cell_center(fc, fr))
+    return out

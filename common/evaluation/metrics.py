@@ -1,4 +1,4 @@
-"""The figures a run reports (DESIGN.md), computed from arrays; and reading them out of a recording.
+"""The figures a run reports, computed from arrays; and the TUM trajectory files a run leaves.
 
 Estimation: per estimator, position error |p_est - p_gt| and heading error |wrap(yaw_est - yaw_gt)|
 at every tick: mean, RMS, max. Path: ground truth against the plan in effect at each sample
@@ -79,5 +79,6 @@ def write_tum(path: Path, t_s: np.ndarray, poses: np.ndarray) -> None:
 
 
 def read_tum(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(t [s] (N,), (N, 3) x, y, yaw) of a TUM trajectory file (write_tum's)."""
     a = np.loadtxt(path, ndmin=2)
     return a[:, 0], np.column_stack((a[:, 1], a[:, 2], yaws_from_quats(a[:, 4:8])))

@@ -14,8 +14,6 @@ Across runs (seeds) the averages are independent and the band uses their count.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 from scipy.stats import chi2
 
@@ -73,41 +71,3 @@ def nees_summary(gt: np.ndarray, est: np.ndarray, cov: np.ndarray) -> dict:
     return {"nees_mean": mean, "nees_band": list(band), "nees_inside": bool(band[0] <= mean <= band[1]),
             "nees_samples": len(s), "nees_samples_effective": n_eff,
             "nees_band_iid": list(average_band(len(s)))}
-
-
-def read_estimates(mcap: Path, namespace: str, modes) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """One pass over the estimator's MCAP: {mode: (ticks, (N, 3) x, y, yaw, (N, 3, 3) their covariance)}."""
-    from zenav.common.protocol import messages
-    from zenav.common.protocol.clock import ns_to_tick
-    from zenav.common.protocol.codec import decode
-    from zenav.common.recording.sinks import read_mcap
-
-    idx = [0, 1, 5]
-    topics = {f"/{namespace}/estimate/{m}": m for m in modes}
-    got: dict[str, tuple[list, list, list]] = {m: ([], [], []) for m in modes}
-    if mcap.exists():
-        for topic, msgtype, log_ns, raw in read_mcap(mcap, list(topics)):
-            msg = decode(raw, msgtype)
-            ticks, poses, covs = got[topics[topic]]
-            ticks.append(ns_to_tick(log_ns))
-            poses.append(messages.odometry_state(msg)[:3])
-            covs.append(np.asarray(msg.pose.covariance, dtype=float).reshape(6, 6)[np.ix_(idx, idx)])
-    return {m: (np.array(t, dtype=np.int64), np.array(p).reshape(-1, 3), np.array(c).reshape(-1, 3, 3))
-            for m, (t, p, c) in got.items()}
-
-
-def add_to_summary(out: Path, namespace: str, gt_ticks: np.ndarray, gt: np.ndarray, estimation: dict,
-                   rerun) -> None:
-    """The report's hook: heading errors of every estimator and the EKF's NEES as Rerun series, and
-    the NEES figures into estimation["ekf"]."""
-    from zenav.common.recording.sinks import log_series
-
-    by_tick = {int(k): i for i, k in enumerate(gt_ticks)}
-    for mode, (ticks, est, cov) in read_estimates(out / "estimator.mcap", namespace, list(estimation)).items():
-        keep = np.array([int(k) in by_tick for k in ticks], dtype=bool)
-        ticks, est, cov = ticks[keep], est[keep], cov[keep]
-        ref = gt[[by_tick[int(k)] for k in ticks]][:, :3].reshape(-1, 3)
-        log_series(rerun, f"metrics/heading_error/{mode}", ticks, np.abs(wrap_angle(est[:, 2] - ref[:, 2])))
-        if mode == "ekf" and len(ticks):
-            estimation["ekf"].update(nees_summary(ref, est, cov))
-            log_series(rerun, "metrics/nees/ekf", ticks, nees_series(ref, est, cov))

@@ -1,4 +1,9 @@
-"""A run's summary: read its MCAP files back, compute the figures, write summary.json and TUM files."""
+"""A run's summary: read its recordings back once, compute the figures, write summary.json and TUM files.
+
+The run is read through zenav.common.evaluation.series (every process instance, restarted ones
+included); everything after that is arrays into the figure functions of metrics, nees, mapquality
+and navigation. The series of per-tick errors also go to the run's Rerun recording.
+"""
 
 from __future__ import annotations
 
@@ -7,127 +12,83 @@ from pathlib import Path
 
 import numpy as np
 
-from zenav.common.protocol import messages
-from zenav.common.protocol.clock import CLOCK_HZ, ns_to_tick
-from zenav.common.protocol.codec import decode
-from zenav.common.goals import goals_visited
+from zenav.common.evaluation import series
+from zenav.common.evaluation.mapquality import map_figures
 from zenav.common.evaluation.metrics import estimation_errors, path_metrics, write_tum
-from zenav.common.recording.sinks import log_series, read_mcap
-from zenav.common.protocol.topics import ESTIMATE_MODES
+from zenav.common.evaluation.navigation import navigation_figures
+from zenav.common.evaluation.nees import nees_series, nees_summary
+from zenav.common.geometry import compose, wrap_angle
+from zenav.common.goals import goals_visited
+from zenav.common.protocol.clock import CLOCK_HZ, ns_to_tick
+from zenav.common.protocol.topics import DEFAULT_NAMESPACE, ESTIMATE_MODES, PIPELINE_LAG
+from zenav.common.recording.versions import library_versions
 
-
-def instance_files(mcap: Path) -> list[Path]:
-    """A process's MCAP and those of its restarted instances (`estimator.mcap`, `estimator.1.mcap`,
-    ...), in the order they ran."""
-    more = sorted(mcap.parent.glob(f"{mcap.stem}.*.mcap"), key=lambda p: int(p.suffixes[-2][1:]))
-    return ([mcap] if mcap.exists() else []) + more
-
-
-def read_states(mcap: Path, topic_name: str, namespace: str) -> tuple[np.ndarray, np.ndarray]:
-    """(ticks, (N, 5) states) of an Odometry topic in one process's MCAP."""
-    ticks, states = [], []
-    for path in instance_files(mcap):
-        for _, msgtype, log_ns, raw in read_mcap(path, [f"/{namespace}/{topic_name}"]):
-            ticks.append(ns_to_tick(log_ns))
-            states.append(messages.odometry_state(decode(raw, msgtype)))
-    return np.array(ticks, dtype=np.int64), np.array(states).reshape(-1, 5)
-
-
-def read_plans(mcap: Path, namespace: str) -> list[tuple[int, np.ndarray]]:
-    """(first tick, path) for each distinct non-empty plan, in order."""
-    plans: list[tuple[int, np.ndarray]] = []
-    last = None
-    for path in instance_files(mcap):
-        for _, msgtype, log_ns, raw in read_mcap(path, [f"/{namespace}/plan"]):
-            plan = messages.path_xyyaw(decode(raw, msgtype))
-            if len(plan) and (last is None or plan.shape != last.shape or not np.array_equal(plan, last)):
-                plans.append((ns_to_tick(log_ns), plan))
-                last = plan
-    return plans
-
-
-def read_events(out: Path, namespace: str) -> list[dict]:
-    events = []
-    for mcap in sorted(out.glob("*.mcap")):
-        for _, msgtype, _, raw in read_mcap(mcap, [f"/{namespace}/events"]):
-            events.append(messages.event_fields(decode(raw, msgtype)))
-    return sorted(events, key=lambda e: e["t_ns"])
-
-
-def read_corrections(mcap: Path, namespace: str) -> tuple[np.ndarray, np.ndarray]:
-    """(ticks, (N, 3) map <- odom transforms) of the mapper's map_odom."""
-    ticks, values = [], []
-    for path in instance_files(mcap):
-        for _, msgtype, log_ns, raw in read_mcap(path, [f"/{namespace}/map_odom"]):
-            ticks.append(ns_to_tick(log_ns))
-            values.append(messages.transform_xyyaw(decode(raw, msgtype)))
-    return np.array(ticks, dtype=np.int64), np.array(values, dtype=float).reshape(-1, 3)
-
-
-def drive_pose_errors(out: Path, namespace: str, ticks: np.ndarray, est: np.ndarray, gt: np.ndarray) -> dict | None:
-    """Errors of the pose the planner and controller drove by: the drive estimate of each tick
-    (ticks, est (N, >= 3)) moved by the newest map_odom stamped at least PIPELINE_LAG ticks before
-    (what they held); gt (N, >= 3) at the same ticks."""
-    from zenav.common.geometry import compose
-    from zenav.common.protocol.topics import PIPELINE_LAG
-
-    if not len(ticks):
-        return None
-    c_ticks, corr = read_corrections(out / "mapper.mcap", namespace)
-    held = np.searchsorted(c_ticks, ticks - PIPELINE_LAG, side="right") - 1
-    identity = (0.0, 0.0, 0.0)
-    pose = np.array([compose(tuple(corr[i]) if i >= 0 else identity, tuple(e[:3])) for i, e in zip(held, est)])
-    return estimation_errors(gt[:, :3], pose)
+ENDING_EVENTS = ("arrived", "collision", "timeout")
 
 
 def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: float, rerun,
-              namespace: str = "carter") -> dict:
-    gt_ticks, gt = read_states(out / "sim.mcap", "ground_truth/odom", namespace)
-    events = read_events(out, namespace)
-    collisions = [e for e in events if e["kind"] == "collision"]
-    arrived = next((e for e in events if e["kind"] == "arrived"), None)
-    goal = scenario.goal_poses[-1]
-    # The run ends at its first ending event; what the sim stepped after it, until the stop reached
-    # it, depends on wall-clock timing, so the figures (and trajectories) stop at that tick.
-    ending = [ns_to_tick(e["t_ns"]) for e in events if e["kind"] in ("arrived", "collision", "timeout")]
-    end_tick = min(ending) if ending else (int(gt_ticks[-1]) if len(gt_ticks) else 0)
-    gt_ticks, gt = gt_ticks[gt_ticks <= end_tick], gt[gt_ticks <= end_tick]
-    sim_time = float(gt_ticks[-1] / CLOCK_HZ) if len(gt_ticks) else 0.0
-    reached = False
-    if arrived is not None and len(gt_ticks):
-        i = int(np.searchsorted(gt_ticks, end_tick))
-        i = min(i, len(gt) - 1)
-        reached = bool(np.hypot(gt[i, 0] - goal[0], gt[i, 1] - goal[1]) <= scenario.goal_reached_m)
+              namespace: str = DEFAULT_NAMESPACE) -> dict:
+    """Score the run recorded in `out` and write out/summary.json (returned) and out/trajectories/*.tum.
+
+    rerun: the run's RerunSink (or NullRerun) for the error series.
+    """
+    rec = series.read_for_summary(out, namespace)
+    gt_ticks_all, gt_all = series.states(rec, "sim", "ground_truth/odom")
+    events = series.events(rec)
+    end_tick = _end_tick(events, gt_ticks_all)
+    within = gt_ticks_all <= end_tick
+    gt_ticks, gt = gt_ticks_all[within], gt_all[within]
     if len(gt_ticks):
         write_tum(out / "trajectories" / "ground_truth.tum", gt_ticks / CLOCK_HZ, gt[:, :3])
-    estimation = {}
-    localization = None
-    by_tick = {int(k): i for i, k in enumerate(gt_ticks)}
-    for mode in ESTIMATE_MODES:
-        ticks, est = read_states(out / "estimator.mcap", f"estimate/{mode}", namespace)
-        if not len(ticks):
-            continue
-        keep = np.array([int(k) in by_tick for k in ticks])
-        ticks, est = ticks[keep], est[keep]
-        write_tum(out / "trajectories" / f"{mode}.tum", ticks / CLOCK_HZ, est[:, :3])
-        ref = gt[[by_tick[int(k)] for k in ticks]]
-        if len(ticks):
-            estimation[mode] = estimation_errors(ref[:, :3], est[:, :3])
-            err = np.linalg.norm(est[:, :2] - ref[:, :2], axis=1)
-            log_series(rerun, f"metrics/position_error/{mode}", ticks, err)
-            if mode == drive_with:
-                localization = {"drive_with": drive_with, **drive_pose_errors(out, namespace, ticks, est, ref)}
-    from zenav.common.evaluation.nees import add_to_summary  # heading errors, the EKF's NEES (issue 4)
-    add_to_summary(out, namespace, gt_ticks, gt, estimation, rerun)
-    plans = read_plans(out / "planner.mcap", namespace)
+    estimation, localization = _estimation(rec, out, gt_ticks, gt, drive_with, rerun)
+    plans = series.plans(rec)
+    arrived = next((e for e in events if e["kind"] == "arrived"), None)
     completion = end_tick / CLOCK_HZ if arrived and ns_to_tick(arrived["t_ns"]) == end_tick else None
-    path = path_metrics(gt[:, :3], gt_ticks, plans, completion)
     summary = {
         "outcome": outcome,
         "interrupted": outcome in ("interrupted", "error") or "crashed" in outcome,
         "scenario": scenario.name,
         "seed": scenario.seed,
         "drive_with": drive_with,
+        **_arrival(scenario, events, gt_ticks, gt, end_tick, wall_time_s),
+        "replans": max(0, len(plans) - 1),
+        "estimation": estimation,
+        "localization": localization,
+        "path": path_metrics(gt[:, :3], gt_ticks, plans, completion),
+        "events": events,
+    }
+    summary["process_stats"] = stats = _process_stats(out)
+    summary["navigation"] = navigation_figures(scenario, gt[:, :3], stats.get("planner", {}))
+    maps = series.maps(rec)
+    # the map is scored against the whole ground truth, also what the sim stepped after the end
+    summary["map"] = map_figures(scenario, maps.grid, maps.ticks, maps.arrays(), gt_ticks_all, gt_all[:, :2])
+    summary["versions"] = library_versions()
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def _end_tick(events: list[dict], gt_ticks: np.ndarray) -> int:
+    """The tick of the run's first ending event (the last ground-truth tick when none).
+
+    What the sim stepped after it, until the stop reached it, depends on wall-clock timing, so the
+    figures (and trajectories) stop at that tick.
+    """
+    ending = [ns_to_tick(e["t_ns"]) for e in events if e["kind"] in ENDING_EVENTS]
+    return min(ending) if ending else (int(gt_ticks[-1]) if len(gt_ticks) else 0)
+
+
+def _arrival(scenario, events: list[dict], gt_ticks: np.ndarray, gt: np.ndarray, end_tick: int,
+             wall_time_s: float) -> dict:
+    """Whether and how the drive ended: goal reached, goals visited, collisions, time."""
+    collisions = [e for e in events if e["kind"] == "collision"]
+    arrived = next((e for e in events if e["kind"] == "arrived"), None)
+    goal = scenario.goal_poses[-1]
+    reached = False
+    if arrived is not None and len(gt_ticks):
+        i = min(int(np.searchsorted(gt_ticks, end_tick)), len(gt) - 1)
+        reached = bool(np.hypot(gt[i, 0] - goal[0], gt[i, 1] - goal[1]) <= scenario.goal_reached_m)
+    sim_time = float(gt_ticks[-1] / CLOCK_HZ) if len(gt_ticks) else 0.0
+    return {
         "reached_goal": reached,
         "goals_visited": goals_visited(scenario.goal_poses, gt[gt_ticks <= end_tick, :2], scenario.goal_reached_m),
         "collisions": len(collisions),
@@ -135,19 +96,58 @@ def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: f
         "sim_time_s": sim_time,
         "wall_time_s": wall_time_s,
         "realtime_factor": sim_time / wall_time_s if wall_time_s > 0 else 0.0,
-        "replans": max(0, len(plans) - 1),
-        "estimation": estimation,
-        "localization": localization,
-        "path": path,
-        "events": events,
     }
-    stats = {}
-    for f in sorted(out.glob("*.stats.json")):
-        stats[f.name.removesuffix(".stats.json")] = json.loads(f.read_text())
-    summary["process_stats"] = stats
-    from zenav.common.footprint import navigation_figures  # clearance, planning time, replans (issue 6)
-    summary["navigation"] = navigation_figures(scenario, gt[:, :3], stats.get("planner", {}))
-    from zenav.common.evaluation.mapquality import map_summary  # the map against ground truth, forks (issue 5)
-    summary["map"] = map_summary(out, scenario, namespace)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    return summary
+
+
+def _estimation(rec, out: Path, gt_ticks: np.ndarray, gt: np.ndarray, drive_with: str,
+                rerun) -> tuple[dict, dict | None]:
+    """(estimation figures per estimator mode, the drive pose's errors) over the ground-truth ticks;
+    writes each mode's TUM file and logs the position, heading and NEES series."""
+    by_tick = {int(k): i for i, k in enumerate(gt_ticks)}
+    estimation, localization, matched = {}, None, {}
+    for mode in ESTIMATE_MODES:
+        est = series.estimates(rec, mode)
+        if not len(est.ticks):
+            continue
+        est = est.select(np.array([int(k) in by_tick for k in est.ticks]))
+        write_tum(out / "trajectories" / f"{mode}.tum", est.ticks / CLOCK_HZ, est.states[:, :3])
+        ref = gt[[by_tick[int(k)] for k in est.ticks]]
+        if not len(est.ticks):
+            continue
+        matched[mode] = est, ref
+        estimation[mode] = estimation_errors(ref[:, :3], est.states[:, :3])
+        rerun.series(f"metrics/position_error/{mode}", est.ticks,
+                     np.linalg.norm(est.states[:, :2] - ref[:, :2], axis=1))
+        if mode == drive_with:
+            corrections = series.corrections(rec)
+            localization = {"drive_with": drive_with,
+                            **drive_pose_errors(est.ticks, est.states, ref, *corrections)}
+    for mode, (est, ref) in matched.items():
+        pose, gt_pose = est.states[:, :3], ref[:, :3]
+        rerun.series(f"metrics/heading_error/{mode}", est.ticks, np.abs(wrap_angle(pose[:, 2] - gt_pose[:, 2])))
+        if mode == "ekf":
+            estimation["ekf"].update(nees_summary(gt_pose, pose, est.covs))
+            rerun.series("metrics/nees/ekf", est.ticks, nees_series(gt_pose, pose, est.covs))
+    return estimation, localization
+
+
+def drive_pose_errors(ticks: np.ndarray, est: np.ndarray, gt: np.ndarray, c_ticks: np.ndarray,
+                      corr: np.ndarray) -> dict | None:
+    """Errors of the pose the planner and controller drove by.
+
+    That pose is the drive estimate of each tick (ticks (N,), est (N, >= 3)) moved by the newest
+    map <- odom correction (c_ticks (M,), corr (M, 3)) stamped at least PIPELINE_LAG ticks before
+    (what they held); gt (N, >= 3) at the same ticks. None when there are no ticks.
+    """
+    if not len(ticks):
+        return None
+    held = np.searchsorted(c_ticks, ticks - PIPELINE_LAG, side="right") - 1
+    identity = (0.0, 0.0, 0.0)
+    pose = np.array([compose(tuple(corr[i]) if i >= 0 else identity, tuple(e[:3])) for i, e in zip(held, est)])
+    return estimation_errors(gt[:, :3], pose)
+
+
+def _process_stats(out: Path) -> dict:
+    """{process: its <process>.stats.json}, those the run folder holds."""
+    return {f.name.removesuffix(".stats.json"): json.loads(f.read_text())
+            for f in sorted(out.glob("*.stats.json"))}

@@ -1,1 +1,2 @@
-"""Rerun and MCAP sinks, recovery of cut-off files, and the reader of a run folder."""
+"""A run's recordings: the Rerun and MCAP sinks, the one reader of a run folder, the comparison of
+two recordings, the recovery of cut-off files, and the library versions a run notes."""

@@ -1,29 +1,40 @@
-"""A run folder read back: every process's MCAP by topic and tick, compared message by message.
+"""A run folder read back: every process's MCAP files, by topic and tick.
 
-What replay, `zenav diff` and the determinism checks share: load a run folder's `<process>.mcap`
-files into {topic: {tick: [payload bytes]}}, hash them, and find where two recordings diverge,
-first as bytes (exact), then, where bytes differ, by decoding both and walking the message fields
-(so a divergence names `pose.pose.position.x`, the recorded and the replayed value, and floats may
-be compared with a tolerance).
+The one reader of a recording, shared by replay, `zenav diff`, the determinism checks and the
+summary. A process that the supervisor restarted leaves one file per instance (`mapper.mcap`,
+`mapper.1.mcap`, `mapper.2.mcap`, ...); they are read in the order the instances ran, so a topic's
+ticks hold what every instance published. Messages stay raw bytes: {topic: {tick: [payloads in
+publish order]}}; whoever needs fields decodes them.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
-from zenav.common.protocol.clock import ns_to_tick
-from zenav.common.protocol.codec import decode
 from zenav.common.errors import ConfigError
-from zenav.common.recording.sinks import read_mcap
+from zenav.common.protocol.clock import ns_to_tick
 
 RUN_PROCESSES = ("sim", "estimator", "mapper", "planner", "controller", "supervisor")
+
+
+def read_mcap(path: Path, topics: list[str] | None = None):
+    """Yield (channel topic, schema name, log_time ns, raw bytes) of every message, in log order."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
+            yield channel.topic, schema.name, message.log_time, message.data
+
+
+def instance_files(run: Path, process: str) -> list[Path]:
+    """A process's MCAP and those of its restarted instances (`estimator.mcap`, `estimator.1.mcap`,
+    ...), in the order they ran; missing ones are left out."""
+    first = Path(run) / f"{process}.mcap"
+    more = sorted(Path(run).glob(f"{process}.*.mcap"), key=lambda p: int(p.suffixes[-2][1:]))
+    return ([first] if first.exists() else []) + more
 
 
 @dataclass
@@ -47,6 +58,10 @@ class Recording:
                     merged.setdefault(k, []).extend(raws)
         return out
 
+    def ticks(self, process: str, topic_name: str) -> dict[int, list[bytes]]:
+        """{tick: [raw]} of one process's topic ({} when it published none)."""
+        return self.by_process.get(process, {}).get(topic_name, {})
+
     def last_tick(self, topic_name: str) -> int:
         ticks = self.topics().get(topic_name, {})
         return max(ticks) if ticks else -1
@@ -63,170 +78,40 @@ class Recording:
         return to_toml({k: v for k, v in self.scenario().items() if k != "source"})
 
 
-def load_run(path: Path, processes=RUN_PROCESSES) -> Recording:
-    """Read every `<process>.mcap` of a run folder (missing ones are skipped)."""
+def read_run(path: Path, processes=RUN_PROCESSES, topics=None, namespace: str | None = None) -> Recording:
+    """Every instance file of each of `processes` in a run folder (none is an empty Recording).
+
+    topics: the topic names to keep (all when None); namespace: only that robot's channels (any
+    when None; the first one seen names the Recording).
+    """
     path = Path(path)
-    if not path.is_dir():
-        raise ConfigError(f"{path}: not a folder; expected a run folder (zenav run --out DIR)")
-    rec = Recording(path, "")
-    found = False
+    rec = Recording(path, namespace or "")
+    wanted = None if topics is None else set(topics)
+    channels = None if wanted is None or namespace is None else [f"/{namespace}/{t}" for t in topics]
     for proc in processes:
-        f = path / f"{proc}.mcap"
-        if not f.is_file():
-            continue
-        found = True
-        topics = rec.by_process.setdefault(proc, {})
-        for channel, msgtype, log_ns, raw in read_mcap(f):
-            ns, _, name = channel.lstrip("/").partition("/")
-            rec.namespace = rec.namespace or ns
-            rec.msgtypes[name] = msgtype
-            topics.setdefault(name, {}).setdefault(ns_to_tick(log_ns), []).append(bytes(raw))
-    if not found:
-        raise ConfigError(f"{path}: no <process>.mcap files; expected a zenav run folder")
+        for f in instance_files(path, proc):
+            by_topic = rec.by_process.setdefault(proc, {})
+            for channel, msgtype, log_ns, raw in read_mcap(f, channels):
+                ns, _, name = channel.lstrip("/").partition("/")
+                if wanted is not None and name not in wanted:
+                    continue
+                if namespace is not None and ns != namespace:
+                    continue
+                rec.namespace = rec.namespace or ns
+                rec.msgtypes[name] = msgtype
+                by_topic.setdefault(name, {}).setdefault(ns_to_tick(log_ns), []).append(bytes(raw))
     return rec
 
 
-def topic_hashes(ticks: dict[int, list[bytes]]) -> str:
-    """One sha256 over a topic's (tick, payload) sequence: equal iff every payload at every tick is."""
-    h = hashlib.sha256()
-    for k in sorted(ticks):
-        for raw in ticks[k]:
-            h.update(k.to_bytes(8, "little", signed=True))
-            h.update(len(raw).to_bytes(8, "little"))
-            h.update(raw)
-    return h.hexdigest()
-
-
-# ---- field-level comparison ---------------------------------------------------------------------
-@dataclass
-class FieldDiff:
-    path: str  # dotted field path, e.g. pose.pose.position.x or data[1234]
-    a: object
-    b: object
-
-
-def _close(a: float, b: float, tol: float) -> bool:
-    if a == b or (math.isnan(a) and math.isnan(b)):
-        return True
-    return tol > 0 and abs(a - b) <= tol
-
-
-def field_diff(a, b, tol: float = 0.0, path: str = "") -> FieldDiff | None:
-    """The first field where two decoded messages differ (floats within `tol` count as equal)."""
-    if dataclasses.is_dataclass(a) and dataclasses.is_dataclass(b):
-        for f in dataclasses.fields(a):
-            if f.name.startswith("__"):
-                continue
-            d = field_diff(getattr(a, f.name), getattr(b, f.name, None), tol, f"{path}.{f.name}".lstrip("."))
-            if d:
-                return d
-        return None
-    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-        a, b = np.asarray(a), np.asarray(b)
-        if a.shape != b.shape:
-            return FieldDiff(f"{path}.shape", a.shape, b.shape)
-        if a.dtype.kind == "f":
-            same = (a == b) | (np.isnan(a) & np.isnan(b))
-            if tol > 0:
-                same |= np.abs(a.astype(float) - b.astype(float)) <= tol
-        else:
-            same = a == b
-        bad = np.flatnonzero(~np.asarray(same).ravel())
-        if len(bad):
-            i = int(bad[0])
-            return FieldDiff(f"{path}[{i}] ({len(bad)} of {a.size} differ)", a.ravel()[i].item(),
-                             b.ravel()[i].item())
-        return None
-    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
-        if len(a) != len(b):
-            return FieldDiff(f"{path}.len", len(a), len(b))
-        for i, (x, y) in enumerate(zip(a, b)):
-            d = field_diff(x, y, tol, f"{path}[{i}]")
-            if d:
-                return d
-        return None
-    if isinstance(a, dict) and isinstance(b, dict):
-        for key in sorted(set(a) | set(b)):
-            d = field_diff(a.get(key), b.get(key), tol, f"{path}.{key}")
-            if d:
-                return d
-        return None
-    if isinstance(a, str) and isinstance(b, str) and a != b:
-        try:  # events: JSON in a String; walk it so the diff names the key
-            ja, jb = json.loads(a), json.loads(b)
-        except json.JSONDecodeError:
-            return FieldDiff(path, a, b)
-        return field_diff(ja, jb, tol, path) or FieldDiff(path, a, b)
-    if isinstance(a, float) and isinstance(b, (int, float)) and not isinstance(b, bool):
-        return None if _close(float(a), float(b), tol) else FieldDiff(path, a, b)
-    return None if a == b else FieldDiff(path, a, b)
-
-
-@dataclass
-class Divergence:
-    topic: str
-    tick: int
-    what: str  # "payload", "missing in {b}", "extra in {b} (not in {a})"
-    field: FieldDiff | None = None
-
-    def line(self, a_name: str = "recorded", b_name: str = "replayed") -> str:
-        head = f"{self.topic} at tick {self.tick} (t={self.tick / 60:.3f} s)"
-        if self.field is not None:
-            return (f"{head}: field {self.field.path}: {a_name} {self.field.a!r} vs "
-                    f"{b_name} {self.field.b!r}")
-        return f"{head}: {self.what.format(a=a_name, b=b_name)}"
-
-
-@dataclass
-class TopicReport:
-    topic: str
-    compared: int = 0  # messages present in both
-    identical: int = 0  # byte for byte
-    within_tolerance: int = 0  # bytes differ, fields within the tolerance
-    missing: int = 0  # in A, not in B
-    extra: int = 0  # in B, not in A
-    first: Divergence | None = None
-
-    @property
-    def ok(self) -> bool:
-        return self.first is None
-
-
-def compare_topic(name: str, msgtype: str, a: dict[int, list[bytes]], b: dict[int, list[bytes]],
-                  tol: float = 0.0, last_tick: int | None = None) -> TopicReport:
-    """Tick by tick, A (recorded) against B (replayed) up to `last_tick` (all when None)."""
-    rep = TopicReport(name)
-    ticks = sorted(set(a) | set(b))
-    if last_tick is not None:
-        ticks = [k for k in ticks if k <= last_tick]
-    for k in ticks:
-        ra, rb = a.get(k, []), b.get(k, [])
-        for i in range(max(len(ra), len(rb))):
-            if i >= len(rb):
-                rep.missing += 1
-                rep.first = rep.first or Divergence(name, k, "missing in {b}")
-                continue
-            if i >= len(ra):
-                rep.extra += 1
-                rep.first = rep.first or Divergence(name, k, "extra in {b} (not in {a})")
-                continue
-            rep.compared += 1
-            if ra[i] == rb[i]:
-                rep.identical += 1
-                continue
-            d = field_diff(decode(ra[i], msgtype), decode(rb[i], msgtype), tol)
-            if d is None and tol > 0:
-                rep.within_tolerance += 1
-                continue
-            rep.first = rep.first or Divergence(name, k, "payload", d or FieldDiff("(bytes)", len(ra[i]),
-                                                                                   len(rb[i])))
-    return rep
-
-
-def first_divergence(reports: list[TopicReport]) -> Divergence | None:
-    """The earliest divergence over all topics (by tick, then by topic name)."""
-    firsts = [r.first for r in reports if r.first is not None]
-    return min(firsts, key=lambda d: (d.tick, d.topic)) if firsts else None
+def load_run(path: Path, processes=RUN_PROCESSES) -> Recording:
+    """Read a run folder that must hold recordings: every message of every instance of `processes`."""
+    path = Path(path)
+    if not path.is_dir():
+        raise ConfigError(f"{path}: not a folder; expected a run folder (zenav run --out DIR)")
+    rec = read_run(path, processes)
+    if not rec.by_process:
+        raise ConfigError(f"{path}: no <process>.mcap files; expected a zenav run folder")
+    return rec
 
 
 # ---- scenario.json -> TOML, so processes can be started on a recorded scenario -------------------
@@ -246,7 +131,7 @@ def _toml_value(v) -> str:
 
 
 def to_toml(data: dict) -> str:
-    """A resolved scenario dict (scenario.json) as TOML that zenav.common.scenario.params.load reads back equal."""
+    """A resolved scenario dict (scenario.json) as TOML that zenav.common.scenario.load.load reads back equal."""
     lines = [f"{k} = {_toml_value(v)}" for k, v in data.items()
              if v is not None and not isinstance(v, dict)]
     for k, v in data.items():

@@ -1,6 +1,6 @@
 """Where a process writes what it did: its own MCAP (every published payload, byte for byte) and
-its own Rerun .rrd (one recording id per run, sim time as the timeline). Only this module and the bus
-import MCAP or Rerun.
+its own Rerun .rrd (one recording id per run, sim time as the timeline). Reading a run back is
+zenav.common.recording.reader's; mending an unfinished recording, .recovery's.
 """
 
 from __future__ import annotations
@@ -83,6 +83,15 @@ class RerunSink:
     def scalars(self, entity: str, values) -> None:
         self.log(entity, rr.Scalars(np.atleast_1d(np.asarray(values, dtype=np.float64))))
 
+    def series(self, entity: str, ticks: np.ndarray, values: np.ndarray) -> None:
+        """A whole time series at once (columnar), on the tick and sim_time timelines."""
+        if len(ticks) == 0:
+            return
+        ticks = np.asarray(ticks, dtype=np.int64)
+        self.rec.send_columns(entity, indexes=[rr.TimeColumn("tick", sequence=ticks),
+                                               rr.TimeColumn("sim_time", duration=ticks / CLOCK_HZ)],
+                              columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)))
+
     def series_names(self, entity: str, names: list[str]) -> None:
         self.log(entity, rr.SeriesLines(names=names), static=True)
 
@@ -138,16 +147,6 @@ class NullMcap:
     def close(self) -> None: ...
 
 
-def read_mcap(path: Path, topics: list[str] | None = None):
-    """Yield (channel topic, schema name, log_time ns, raw bytes) of every message, in log order."""
-    from mcap.reader import make_reader
-
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
-            yield channel.topic, schema.name, message.log_time, message.data
-
-
 def blueprint():
     """The viewer layout of a run: 3D world, map and costmap, error plots, logs."""
     import rerun.blueprint as rrb
@@ -165,99 +164,3 @@ def blueprint():
         ),
         collapse_panels=True,
     )
-
-
-def log_series(rerun, entity: str, ticks: np.ndarray, values: np.ndarray) -> None:
-    """A whole time series at once (columnar), on the tick and sim_time timelines."""
-    if isinstance(rerun, NullRerun) or len(ticks) == 0:
-        return
-    ticks = np.asarray(ticks, dtype=np.int64)
-    rerun.rec.send_columns(entity, indexes=[rr.TimeColumn("tick", sequence=ticks),
-                                            rr.TimeColumn("sim_time", duration=ticks / CLOCK_HZ)],
-                           columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)))
-
-
-def mcap_is_complete(path: Path) -> bool:
-    """True when the file ends with MCAP's footer and magic (it was finished cleanly)."""
-    from mcap.reader import make_reader
-
-    try:
-        with open(path, "rb") as f:
-            make_reader(f).get_summary()
-        return True
-    except Exception:  # mcap raises several types for a truncated file  # noqa: BLE001
-        return False
-
-
-def recover_mcap(path: Path) -> int:
-    """Rewrite an unfinished MCAP (its writer was killed) from every record that made it to disk;
-    returns the number of messages kept. The original is kept beside it as `<name>.partial`."""
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
-
-    path = Path(path)
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    messages: list[Message] = []
-    with open(path, "rb") as f:
-        try:
-            for record in StreamReader(f, skip_magic=False).records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Channel):
-                    channels[record.id] = record
-                elif isinstance(record, Message):
-                    messages.append(record)
-        except Exception:  # the truncated tail: everything before it is kept  # noqa: BLE001
-            pass
-    partial = path.with_suffix(".partial")
-    path.rename(partial)
-    with open(path, "wb") as f:
-        w = Writer(f, compression=CompressionType.ZSTD)
-        w.start(profile="ros2", library="zenav (recovered)")
-        sid_map, cid_map = {}, {}
-        for s in schemas.values():
-            sid_map[s.id] = w.register_schema(s.name, s.encoding, s.data)
-        for c in channels.values():
-            if c.schema_id in sid_map:
-                cid_map[c.id] = w.register_channel(c.topic, c.message_encoding, sid_map[c.schema_id],
-                                                   c.metadata)
-        kept = 0
-        for m in messages:
-            if m.channel_id in cid_map:
-                w.add_message(cid_map[m.channel_id], log_time=m.log_time, data=m.data,
-                              publish_time=m.publish_time, sequence=m.sequence)
-                kept += 1
-        w.finish()
-    return kept
-
-
-def recover_rrd(path: Path) -> bool:
-    """Give a footer-less .rrd (its writer was killed) a footer, with the `rerun` CLI's merge; the
-    original is kept as `<name>.partial.rrd`. False when the CLI could not do it."""
-    import shutil
-    import subprocess
-    import sys
-
-    path = Path(path)
-    exe = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
-    if exe is None:
-        return False
-    partial = path.with_suffix(".partial.rrd")
-    path.rename(partial)
-    done = subprocess.run([exe, "rrd", "merge", str(partial), "-o", str(path)], capture_output=True)
-    if done.returncode != 0:
-        partial.rename(path)
-        return False
-    return True
-
-
-def rrd_is_complete(path: Path) -> bool:
-    import shutil
-    import subprocess
-    import sys
-
-    exe = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
-    if exe is None:
-        return True
-    return subprocess.run([exe, "rrd", "verify", str(path)], capture_output=True).returncode == 0

@@ -11,7 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from zenav.common.recording.reader import load_run, to_toml, topic_hashes
+from zenav.common.recording.compare import topic_hashes
+from zenav.common.recording.reader import load_run, to_toml
+from zenav.common.recording.versions import version_drift
 
 REPO = Path(__file__).resolve().parents[2]
 GOLDEN = REPO / "recordings" / "golden"
@@ -25,6 +27,12 @@ def python_m(module: str, *args: str, timeout: float = TIMEOUT_S) -> subprocess.
                           capture_output=True, text=True, timeout=timeout)
 
 
+def recorded_versions(golden: Path) -> str:
+    """Beside a divergence: the libraries that moved since the golden was recorded, if any."""
+    drift = version_drift(json.loads((golden / "summary.json").read_text()).get("versions"))
+    return f"\n{drift}" if drift else ""
+
+
 def test_there_are_golden_recordings_and_they_are_small():
     assert len(GOLDEN_RUNS) >= 2
     total = sum(f.stat().st_size for f in GOLDEN.rglob("*") if f.is_file())
@@ -36,7 +44,8 @@ def test_replay_of_a_golden_recording_reproduces_every_process_output(name, tmp_
     done = python_m("zenav.processes.tools.replay", str(GOLDEN / name), "--out", str(tmp_path / "replay"))
     # a failure prints replay's own report: the table and the first divergence (topic, tick, field)
     assert done.returncode == 0, f"replay of {name} diverged (refresh deliberately with " \
-                                 f"`zenav replay --refresh-golden {name}`):\n{done.stdout}\n{done.stderr}"
+                                 f"`zenav replay --refresh-golden {name}`){recorded_versions(GOLDEN / name)}:" \
+                                 f"\n{done.stdout}\n{done.stderr}"
     result = json.loads((tmp_path / "replay" / "replay.json").read_text())
     assert result["ok"] and result["problem"] is None
     recorded = load_run(GOLDEN / name)
@@ -104,6 +113,6 @@ def test_lockstep_runs_repeat_the_golden_message_for_message_and_another_seed_do
     assert {"clock", "odom", "imu", "scan", "estimate/ekf", "map", "costmap", "plan", "cmd_vel"} <= set(h_ref)
     diverged = [t for t in h_ref if h_ref[t] != h_same.get(t)]
     assert not diverged, f"same seed, different payloads on {diverged} (refresh the golden if a " \
-                         "process changed on purpose: zenav replay --refresh-golden)"
+                         f"process changed on purpose: zenav replay --refresh-golden){recorded_versions(golden)}"
     assert h_ref["odom"] != h_other["odom"] and h_ref["imu"] != h_other["imu"]
     assert h_ref["estimate/ekf"] != h_other["estimate/ekf"]

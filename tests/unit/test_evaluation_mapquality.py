@@ -5,7 +5,7 @@ import pytest
 
 from zenav.common.grid import FREE, OCCUPIED, UNKNOWN, GridSpec
 from zenav.common.evaluation.mapquality import forks_figures, gt_window, occupancy_figures, solid_cells
-from zenav.common.scenario.params import load
+from zenav.common.scenario.load import load
 from zenav.common.scenario.world import ground_truth_grid, solids
 
 

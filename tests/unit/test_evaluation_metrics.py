@@ -1,3 +1,5 @@
+"""common/evaluation/metrics.py: the path figures against the plan in effect."""
+
 import numpy as np
 import pytest
 

@@ -1,15 +1,10 @@
-"""The comparison core of replay and diff: field walk, tolerance, hashes, scenario round trip."""
+"""common/recording/compare.py, the comparison core of replay and diff: field walk, tolerance, hashes."""
 
 from __future__ import annotations
 
-import json
-import numpy as np
-
 from zenav.common.protocol import messages
 from zenav.common.protocol.codec import encode
-from zenav.common.scenario.config import from_dict
-from zenav.common.recording.reader import compare_topic, field_diff, first_divergence, to_toml, topic_hashes
-from zenav.common.scenario.params import Scenario, load
+from zenav.common.recording.compare import compare_topic, field_diff, first_divergence, topic_hashes
 
 ODOM = "nav_msgs/msg/Odometry"
 
@@ -60,19 +55,6 @@ def test_topic_hash_changes_with_a_byte_or_a_tick():
     assert topic_hashes(raw) == topic_hashes(dict(raw))
     assert topic_hashes(raw) != topic_hashes({**raw, 2: [encode(odom(2.5), ODOM)]})
     assert topic_hashes(raw) != topic_hashes({0: raw[0], 1: raw[1], 3: raw[2]})
-
-
-def test_a_recorded_scenario_written_as_toml_loads_back_equal(tmp_path):
-    from zenav.common.scenario.config import to_dict
-
-    # what the supervisor writes as scenario.json, with overrides that exercise nested tables
-    data = json.loads(json.dumps(to_dict(load("default", {"seed": 5, "ekf.q_v_m2ps3": 3.5}))))
-    data.pop("source")
-    path = tmp_path / "scenario.toml"
-    path.write_text(to_toml(data))
-    loaded = load(str(path))
-    assert from_dict(Scenario, {**data, "source": loaded.source}, "scenario.json") == loaded
-    assert np.isclose(loaded.time_limit_s, data["time_limit_s"])
 
 
 def test_compare_topic_counts_what_only_the_tolerance_lets_through():
