@@ -65,7 +65,7 @@ _TOPICS = [
     # planner and controller drive by this composed with estimate/<drive-with>
     Topic("map_odom", "geometry_msgs/msg/TransformStamped", "mapper", SCAN_PERIOD),
     Topic("goal_pose", "geometry_msgs/msg/PoseStamped", SUPERVISOR, None),
-    # DESIGN.md lists `plan` as on-change; lockstep needs to know when to wait for it, so the planner
+    # `plan` changes only on a replan, but lockstep needs to know when to wait for it, so the planner
     # publishes its current plan at the map rate (the same path until it replans), half a period
     # after each costmap (see PIPELINE_LAG).
     Topic("plan", "nav_msgs/msg/Path", "planner", SCAN_PERIOD, phase=SCAN_PERIOD // 2),

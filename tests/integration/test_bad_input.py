@@ -22,9 +22,9 @@ import numpy as np
 from zenav.common.protocol import messages
 from zenav.common.protocol.clock import tick_to_ns
 from zenav.common.protocol.codec import decode, encode
-from zenav.common.recording.sinks import read_mcap
+from zenav.common.recording.reader import read_mcap
 from zenav.common.protocol.topics import TOPICS
-from zenav.processes.supervisor.shell import free_port
+from zenav.common.runtime.spawn import free_port
 from tests.samples import sample
 
 REPO = Path(__file__).resolve().parents[2]

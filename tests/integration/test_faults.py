@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from zenav.common.recording.sinks import mcap_is_complete, read_mcap
+from zenav.common.recording.reader import read_mcap
+from zenav.common.recording.recovery import mcap_is_complete
 from tests.integration.runs import pids_of, sigkill_the, wait_for_line
 
 REPO = Path(__file__).resolve().parents[2]

@@ -15,9 +15,9 @@ import pytest
 from zenav.common.protocol import messages
 from zenav.common.protocol.codec import decode
 from zenav.common.grid import OCCUPIED, UNKNOWN, GridSpec
-from zenav.common.scenario.params import load
-from zenav.common.recording.sinks import read_mcap
-from zenav.processes.mapper.shell import inflate
+from zenav.common.scenario.load import load
+from zenav.common.recording.reader import read_mcap
+from zenav.processes.mapper.costmap import inflate
 
 REPO = Path(__file__).resolve().parents[2]
 

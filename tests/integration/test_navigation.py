@@ -16,7 +16,7 @@ import pytest
 from zenav.common.protocol import messages
 from zenav.common.protocol.codec import decode
 from zenav.common.scenario.params import PlannerParams
-from zenav.common.recording.sinks import read_mcap
+from zenav.common.recording.reader import read_mcap
 
 REPO = Path(__file__).resolve().parents[2]
 START, GOAL = (6.43, 5.33, 169.4), (4.2, 8.36, -49.7)  # pair 1 of processes/tools/eval_navigation.py (seed 6)

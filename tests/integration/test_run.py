@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from zenav.common.protocol.codec import decode
-from zenav.common.recording.sinks import read_mcap
+from zenav.common.recording.reader import read_mcap
 from zenav.common.protocol.topics import TOPICS
 
 REPO = Path(__file__).resolve().parents[2]

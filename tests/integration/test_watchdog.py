@@ -19,11 +19,12 @@ from zenav.common.protocol import messages
 from zenav.common.runtime.bus import Bus
 from zenav.common.protocol.clock import DT_S, ns_to_tick
 from zenav.common.protocol.codec import decode
-from zenav.common.scenario.params import load
-from zenav.common.recording.sinks import mcap_is_complete, read_mcap
+from zenav.common.scenario.load import load
+from zenav.common.recording.reader import read_mcap
+from zenav.common.recording.recovery import mcap_is_complete
 from zenav.common.protocol.topics import TOPICS
-from zenav.processes.sim.shell import WATCHDOG_DECEL_SHARE
-from zenav.processes.supervisor.shell import free_port
+from zenav.processes.sim.core import WATCHDOG_DECEL_SHARE
+from zenav.common.runtime.spawn import free_port
 from tests.integration.runs import sigkill_the, wait_for_line
 
 REPO = Path(__file__).resolve().parents[2]
