@@ -88,8 +88,8 @@ class GridFootprint:
 
     @functools.cached_property
     def _rows(self) -> list[list[float]]:
-        """The field as Python lists, ~3x faster per lookup than numpy scalars; built on the first
-        point query (a planning query), not for the vectorised checks."""
+        """The field as Python lists, faster per lookup than numpy scalars (docs/benchmarks.md);
+        built on the first point query (a planning query), not for the vectorised checks."""
         return self.dist.tolist()
 
     def clearance(self, x: float, y: float, yaw: float) -> float:

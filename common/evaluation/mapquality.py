@@ -109,20 +109,24 @@ def forks_figures(map_ticks: np.ndarray, fork_values: np.ndarray, gt_ticks: np.n
     }
 
 
-def map_figures(scenario, grid: GridSpec | None, ticks: np.ndarray, maps: Iterable[np.ndarray],
-                gt_ticks: np.ndarray, gt_xy: np.ndarray) -> dict:
+def map_figures(scenario, maps: Iterable[tuple[int, GridSpec, np.ndarray]], gt_ticks: np.ndarray,
+                gt_xy: np.ndarray) -> dict:
     """The summary's `map` block: final-map figures against ground truth at the 2D LiDAR height and
-    over (0, robot top), and the forks figures when the scenario has forklifts.
+    over (0, robot top), and the forks figures when the scenario has forklifts ({} when no map).
 
-    grid: the maps' grid (None: no map, and no block); ticks (T,) and maps (T of (H, W) int8) the
-    mapper's grids in the order they were published; gt_xy (N, 2) [m] ground truth at gt_ticks (N,).
+    maps: (tick, grid, (H, W) int8 array) of the mapper's maps in the order they were published,
+    taken one at a time: only the fork cells' values and the last map are kept (the first map's
+    grid places the cells); gt_xy (N, 2) [m] ground truth at gt_ticks (N,).
     """
+    grid, ticks, fork_values, last = None, [], [], None
+    for tick, map_grid, last in maps:
+        if grid is None:
+            grid = map_grid
+            fc, fr = solid_cells([s for s in solids(scenario) if "_fork_" in s.name], grid)
+        ticks.append(tick)
+        fork_values.append(last[fr, fc])
     if grid is None:
         return {}
-    fc, fr = solid_cells([s for s in solids(scenario) if "_fork_" in s.name], grid)
-    fork_values, last = [], None
-    for last in maps:
-        fork_values.append(last[fr, fc])
     rows, cols = gt_window(grid, scenario)
     final = last[rows, cols]
     h2d = scenario.sensors.lidar2d.mount_xyz_m[2]
@@ -133,6 +137,6 @@ def map_figures(scenario, grid: GridSpec | None, ticks: np.ndarray, maps: Iterab
         "up_to_robot_top": occupancy_figures(final, ground_truth_grid(scenario, res, (0.0, scenario.robot.height_m))),
     }
     if len(fc):
-        out["forks"] = forks_figures(np.asarray(ticks), np.array(fork_values), gt_ticks, gt_xy,
+        out["forks"] = forks_figures(np.array(ticks, dtype=np.int64), np.array(fork_values), gt_ticks, gt_xy,
                                      grid.cell_center(fc, fr))
     return out

@@ -2,7 +2,9 @@
 
 `read_for_summary` reads the run folder once (through zenav.common.recording.reader: every
 instance of every process, restarted ones included); the functions below turn its topics into
-arrays for the figure functions. Ticks are the 60 Hz clock's; poses (x [m], y [m], yaw [rad]).
+arrays for the figure functions. The mapper's maps are the exception: a run holds thousands of
+them (about 1 GB on `long`), so `maps` streams them from the MCAP files one at a time. Ticks are
+the 60 Hz clock's; poses (x [m], y [m], yaw [rad]).
 """
 
 from __future__ import annotations
@@ -15,13 +17,15 @@ import numpy as np
 
 from zenav.common.grid import GridSpec
 from zenav.common.protocol import messages
+from zenav.common.protocol.clock import ns_to_tick
 from zenav.common.protocol.codec import decode
 from zenav.common.protocol.topics import ESTIMATE_MODES
-from zenav.common.recording.reader import Recording, read_run
+from zenav.common.recording.reader import Recording, instance_files, read_mcap, read_run
 
 # what the figures use: ground truth, the estimates, every process's events, the plans, the
-# mapper's correction and map (not the costmap, scans or commands: the biggest topics of a run)
-SUMMARY_TOPICS = ("ground_truth/odom", "events", "plan", "map_odom", "map",
+# mapper's correction (not the map, streamed by `maps`, nor the costmap, scans or commands: the
+# biggest topics of a run)
+SUMMARY_TOPICS = ("ground_truth/odom", "events", "plan", "map_odom",
                   *(f"estimate/{m}" for m in ESTIMATE_MODES))
 POSE_COV = [0, 1, 5]  # x, y, yaw rows/columns of a 6 x 6 pose covariance
 
@@ -100,26 +104,11 @@ def corrections(rec: Recording) -> tuple[np.ndarray, np.ndarray]:
     return np.array(ticks, dtype=np.int64), np.array(values, dtype=float).reshape(-1, 3)
 
 
-@dataclass
-class Maps:
-    """The mapper's occupancy grids over a run: their grid, the tick of each, and the int8 arrays
-    (100 occupied, 0 free, -1 unknown) decoded one at a time, since a run holds thousands."""
-
-    grid: GridSpec | None
-    ticks: np.ndarray
-    _raws: list[bytes]
-    _msgtype: str | None
-
-    def arrays(self) -> Iterator[np.ndarray]:
-        for raw in self._raws:
-            yield messages.grid_array(decode(raw, self._msgtype))
-
-
-def maps(rec: Recording) -> Maps:
-    """The mapper's `map` topic, every instance's in the order they ran."""
-    by_tick = rec.ticks("mapper", "map")
-    ticks = [k for k, raws in by_tick.items() for _ in raws]
-    raws = [raw for rs in by_tick.values() for raw in rs]
-    msgtype = rec.msgtypes.get("map")
-    grid = GridSpec.of_message(decode(raws[0], msgtype)) if raws else None
-    return Maps(grid, np.array(ticks, dtype=np.int64), raws, msgtype)
+def maps(out: Path, namespace: str) -> Iterator[tuple[int, GridSpec, np.ndarray]]:
+    """(tick, grid, (H, W) int8 array: 100 occupied, 0 free, -1 unknown) of each map the mapper
+    published, every instance's in the order they ran, decoded one at a time from its MCAP files."""
+    channel = f"/{namespace}/map"
+    for path in instance_files(out, "mapper"):
+        for _, msgtype, log_ns, raw in read_mcap(path, [channel]):
+            msg = decode(raw, msgtype)
+            yield ns_to_tick(log_ns), GridSpec.of_message(msg), messages.grid_array(msg)

@@ -31,7 +31,7 @@ def version_drift(recorded: dict | None, running: dict | None = None) -> str:
     when None. "" when none differs.
     """
     if not recorded:
-        return "the golden records no versions (recorded before summary.json noted them)"
+        return "the recording records no versions (made before summary.json noted them)"
     running = library_versions() if running is None else running
     moved = [f"{name} {recorded.get(name)}, running {running.get(name)}"
              for name in sorted(set(recorded) | set(running), key=_order)

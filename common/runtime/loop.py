@@ -31,7 +31,7 @@ from zenav.common.scenario.params import Scenario
 
 
 def run_and_exit(main) -> None:
-    """`python -m processes.<name>`: run main(), print any crash, then leave with exit_process (a
+    """`python -m zenav.processes.<name>`: run main(), print any crash, then leave with exit_process (a
     crashed process must exit, so the supervisor sees it and restarts it)."""
     import traceback
 

@@ -1,7 +1,8 @@
 """mapper: log-odds occupancy from the 2D LiDAR (and the 3D LiDAR when fitted), and the costmap.
 
-Subscribes: clock, scan (10 Hz), estimate/<drive-with> (the pose the robot believes it has), and
-points (10 Hz, base_link) when the scenario fits a 3D LiDAR.
+Subscribes: clock, scan (10 Hz), the drive mode's estimate (the pose the robot believes it has;
+estimate/ekf for both `ekf` and `ekf+map`), and points (10 Hz, base_link) when the scenario fits a
+3D LiDAR.
 Publishes at every scan tick (10 Hz): map (OccupancyGrid: 100 occupied, 0 free, -1 unknown; a cell
 is occupied when the 2D layer or the 3D voxel layer says so) and costmap (same grid: 100 lethal, 99
 inscribed, decaying to 0 at the inflation radius). The costmap is computed from the current map,
@@ -9,7 +10,8 @@ never from the previous costmap, so it cannot grow on its own; it is updated in 
 cells that changed, so a scan costs what its beams cost, not the map's area.
 Each scan is fitted to the map before it is inserted; map_odom (TransformStamped map <- odom) is
 the correction that takes the estimate to the fitted pose, which the planner and controller drive
-by (common/drive_pose.py), so the estimate's drift over a long route does not steer the robot.
+by in a "+map" mode (common/drive_pose.py), so the estimate's drift over a long route does not
+steer the robot; in a blind mode they drive by the estimate itself and the map is still fitted.
 Rerun: map/occupancy and map/costmap images with the scan's hits over them, at 2 Hz (whole-grid
 images are costly; every map and costmap is in the MCAP).
 """
@@ -23,7 +25,7 @@ from zenav.common.geometry import transform_points
 from zenav.common.grid import GridSpec
 from zenav.common.protocol import messages
 from zenav.common.protocol.clock import tick_to_ns
-from zenav.common.protocol.topics import MAP_IMAGE_EVERY_TICKS
+from zenav.common.protocol.topics import MAP_IMAGE_EVERY_TICKS, drive_estimate
 from zenav.processes.mapper.core import MapperCore, height_band, lidar_pose
 
 
@@ -45,7 +47,7 @@ class Shell:
         self.ctx = ctx
         self.grid = GridSpec.covering(sc.world.size_m, sc.mapper.resolution_m)
         self.core = MapperCore(sc.mapper, self.grid, sc.robot.inscribed_radius_m, height_band(sc))
-        self.estimate = f"estimate/{ctx.args.drive_with}"
+        self.estimate = f"estimate/{drive_estimate(ctx.args.drive_with)}"
 
     def on_tick(self, tick: int, inputs: dict):
         sc = self.ctx.scenario

@@ -28,8 +28,7 @@ def refresh_golden(names: list[str]) -> int:
         print(f"zenav replay --refresh-golden: unknown {unknown[0]!r}; known: {', '.join(recipes)}",
               file=sys.stderr)
         return 2
-    env = dict(os.environ, RERUN_ANALYTICS="0",
-               PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
+    env = dict(os.environ, RERUN_ANALYTICS="0")
     for name in names or list(recipes):
         with tempfile.TemporaryDirectory(prefix=f"zenav-golden-{name}-") as tmp:
             fresh = Path(tmp) / name

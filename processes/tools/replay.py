@@ -39,13 +39,13 @@ from zenav.common.protocol.codec import decode
 from zenav.common.errors import CodecError, MessageRejected, ZenavError
 from zenav.common.runtime.barrier import READY_PREFIX
 from zenav.common.runtime.flags import parse_set
-from zenav.common.runtime.spawn import free_port, process_command, stop_all
+from zenav.common.runtime.spawn import free_port, process_command, start, stop_all
 from zenav.common.recording.compare import TopicReport, compare_topic, first_divergence, topic_hashes
-from zenav.common.recording.reader import load_run
+from zenav.common.recording.reader import load_run, read_run
+from zenav.common.recording.versions import version_drift
 from zenav.common.scenario.load import load
-from zenav.common.protocol.topics import (ESTIMATE_MODES, PROCESSES, SUPERVISOR, TOPICS, inputs_of, published_by,
-                           runs_at)
-from zenav.processes.tools import REPO
+from zenav.common.protocol.topics import (DEFAULT_DRIVE, DEFAULT_NAMESPACE, DRIVE_MODES, PROCESSES,
+                                          SUPERVISOR, TOPICS, inputs_of, published_by, runs_at)
 
 DOWNSTREAM = ("estimator", "mapper", "planner", "controller")
 READY_TIMEOUT_S = 60.0
@@ -62,7 +62,7 @@ def replay_parser() -> argparse.ArgumentParser:
                    help="floats within this count as equal (default 0: exact)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a parameter of the replayed processes, e.g. ekf.q_xy_m2ps=1e-2")
-    p.add_argument("--drive-with", choices=ESTIMATE_MODES, default=None,
+    p.add_argument("--drive-with", choices=DRIVE_MODES, default=None,
                    help="default: the recording's (summary.json)")
     p.add_argument("--out", type=Path, default=None, help="default: RUN/replay-<time>")
     p.add_argument("--last-tick", type=int, default=None,
@@ -128,15 +128,21 @@ def main(argv=None) -> int:
     first = first_divergence(reports)
     if first is not None:
         print(f"FIRST DIVERGENCE: {first.line()}")
+        drift = version_drift(_recorded_summary(args.run).get("versions"))
+        if drift:
+            print(drift)
     print("replay matches the recording" if ok else "replay differs from the recording")
     return 0 if ok else 1
 
 
-def _recorded_drive_with(run: Path) -> str:
+def _recorded_summary(run: Path) -> dict:
+    """The recording's summary.json ({} when it has none)."""
     summary = run / "summary.json"
-    if summary.is_file():
-        return json.loads(summary.read_text()).get("drive_with", "ekf")
-    return "ekf"
+    return json.loads(summary.read_text()) if summary.is_file() else {}
+
+
+def _recorded_drive_with(run: Path) -> str:
+    return _recorded_summary(run).get("drive_with", DEFAULT_DRIVE)
 
 
 def _print_reports(reports: list[TopicReport], tolerance: float) -> None:
@@ -201,7 +207,7 @@ class Player:
     def run(self) -> str | None:
         """None when every tick went through, else a one-line reason."""
         endpoint = f"tcp/127.0.0.1:{free_port()}"
-        bus = Bus.open(listen=[endpoint], namespace=self.rec.namespace or "carter")
+        bus = Bus.open(listen=[endpoint], namespace=self.rec.namespace or DEFAULT_NAMESPACE)
         procs: dict[str, subprocess.Popen] = {}
         try:
             for name in [*PROCESSES, SUPERVISOR]:
@@ -232,11 +238,10 @@ class Player:
 
     def _spawn(self, name: str, endpoint: str) -> subprocess.Popen:
         cmd = process_command(name, str(self.scenario_path), endpoint, self.drive_with, str(self.out),
-                              f"replay-{os.getpid()}", self.rec.namespace or "carter", self.sets)
-        logf = open(self.out / f"{name}.log", "w")
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
-        return subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, cwd=REPO, env=env,
-                                start_new_session=True)
+                              f"replay-{os.getpid()}", self.rec.namespace or DEFAULT_NAMESPACE,
+                              self.sets)
+        with open(self.out / f"{name}.log", "w") as logf:  # the child keeps its copy
+            return start(cmd, logf)
 
     def _feed(self, pubs, procs) -> str | None:
         final = self._final_tick()
@@ -282,11 +287,11 @@ class Player:
 def compare_replay(rec, out: Path, processes, last_tick: int, tol: float) -> list[TopicReport]:
     """Every topic the replayed processes recorded, against what they recorded in the original run,
     up to the last tick replayed and the last tick the original recorded on that topic."""
-    replayed = load_run(out, processes) if any((out / f"{p}.mcap").is_file() for p in processes) else None
+    replayed = read_run(out, processes)  # empty when none of them recorded anything
     reports = []
     for p in processes:
         for name, ticks in sorted(rec.by_process.get(p, {}).items()):
-            mine = replayed.by_process.get(p, {}).get(name, {}) if replayed else {}
+            mine = replayed.ticks(p, name)
             horizon = min(last_tick, max(ticks) if ticks else -1)
             reports.append(compare_topic(name, rec.msgtypes[name], ticks, mine, tol, horizon))
     return reports
@@ -330,7 +335,7 @@ def diff_runs(a_dir: Path, b_dir: Path, tol: float = 0.0) -> tuple[list[str], li
     """Per-topic divergence of two run folders over the ticks both recorded (clock)."""
     a, b = load_run(a_dir), load_run(b_dir)
     ta, tb = a.topics(), b.topics()
-    last = min(a.last_tick("clock"), b.last_tick("clock"))
+    last = min(max(ta.get("clock") or [-1]), max(tb.get("clock") or [-1]))  # the last clock of each
     if last < 0:  # no sim in one of them (a replay folder): the ticks both have
         last = min(max((max(t) for t in ta.values() if t), default=-1),
                    max((max(t) for t in tb.values() if t), default=-1))

@@ -89,7 +89,7 @@ def test_bad_input_on_every_topic_is_dropped_and_the_run_carries_on(tmp_path):
 
     port = free_port()
     out = tmp_path / "fuzz"
-    env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
+    env = dict(os.environ, RERUN_ANALYTICS="0")
     proc = subprocess.Popen([sys.executable, "-m", "zenav.processes.supervisor", "run", "--out", str(out),
                              "--quiet", "--listen", f"tcp/127.0.0.1:{port}"], cwd=REPO, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -13,7 +13,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 def test_quick_bench_writes_every_figure_and_the_targets(tmp_path):
     out = tmp_path / "bench.json"
-    env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
+    env = dict(os.environ, RERUN_ANALYTICS="0")
     result = subprocess.run([sys.executable, "-m", "zenav.processes.supervisor", "bench", "--quick", "--out", str(out),
                              "--time-limit-s", "5"], cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stdout + result.stderr

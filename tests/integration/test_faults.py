@@ -19,7 +19,7 @@ from zenav.common.recording.recovery import mcap_is_complete
 from tests.integration.runs import pids_of, sigkill_the, wait_for_line
 
 REPO = Path(__file__).resolve().parents[2]
-ENV = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
+ENV = dict(os.environ, RERUN_ANALYTICS="0")
 
 
 def start_run(out: Path, *extra: str) -> subprocess.Popen:

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
-ENV = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
+ENV = dict(os.environ, RERUN_ANALYTICS="0")
 
 
 def ip(*args: str) -> None:

@@ -14,7 +14,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def zenav(*args, timeout=400) -> subprocess.CompletedProcess:
-    env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
+    env = dict(os.environ, RERUN_ANALYTICS="0")
     return subprocess.run([sys.executable, "-m", "zenav.processes.supervisor", *args], cwd=REPO, env=env,
                           capture_output=True, text=True, timeout=timeout)
 

@@ -28,7 +28,7 @@ from zenav.common.runtime.spawn import free_port
 from tests.integration.runs import sigkill_the, wait_for_line
 
 REPO = Path(__file__).resolve().parents[2]
-ENV = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
+ENV = dict(os.environ, RERUN_ANALYTICS="0")
 CRUISE_TICKS = 15  # [ticks] at cruise speed in a row before the kill (0.25 s: not a passing peak)
 STOPPED_MPS = 0.02  # [m/s] ground-truth speed taken as standing still
 # [ticks] beyond cmd_timeout_s + v / (the watchdog's deceleration): its easing off near standstill

@@ -22,7 +22,7 @@ TIMEOUT_S = 240
 
 
 def python_m(module: str, *args: str, timeout: float = TIMEOUT_S) -> subprocess.CompletedProcess:
-    env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
+    env = dict(os.environ, RERUN_ANALYTICS="0")
     return subprocess.run([sys.executable, "-m", module, *args], cwd=REPO, env=env,
                           capture_output=True, text=True, timeout=timeout)
 
@@ -90,7 +90,7 @@ def test_lockstep_runs_repeat_the_golden_message_for_message_and_another_seed_do
     scenario = json.loads((golden / "scenario.json").read_text())
     (tmp_path / "scenario.toml").write_text(to_toml({k: v for k, v in scenario.items() if k != "source"}))
     drive_with = json.loads((golden / "summary.json").read_text())["drive_with"]
-    env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
+    env = dict(os.environ, RERUN_ANALYTICS="0")
     runs = {"same": [], "other": ["--seed", "7"]}
     procs = {k: subprocess.Popen([sys.executable, "-m", "zenav.processes.supervisor", "run", "--quiet",
                                   "--out", str(tmp_path / k), "--scenario", str(tmp_path / "scenario.toml"),

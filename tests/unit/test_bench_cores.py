@@ -21,3 +21,9 @@ def test_mapper_growth_has_sizes_beams_and_growth_ratios():
     assert {"per_scan_10m", "per_scan_20m", "per_scan_30beams", "per_scan_60beams", "growth_area_x4",
             "growth_beams_x2"} <= set(g)
     assert all(np.isfinite(v) and v > 0 for v in g.values())
+
+
+def test_mapper_update_cost_runs_on_two_map_sizes():
+    # no timing is asserted (shared machine): the measurement runs and is positive
+    assert cores.mapper_update_cost(20.0, beams=45, scans=3) > 0
+    assert cores.mapper_update_cost(60.0, beams=45, scans=3) > 0

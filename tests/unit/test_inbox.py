@@ -11,14 +11,18 @@ import pytest
 from zenav.common.protocol import messages
 from zenav.common.protocol.clock import tick_to_ns
 from zenav.common.protocol.codec import decode, encode, peek_stamp_ns
-from zenav.common.runtime.inbox import Inbox
+from zenav.common.runtime.inbox import FUTURE_WINDOW_TICKS, Inbox
 from zenav.common.runtime.logs import RateLimitedLog
 from zenav.common.protocol.topics import PROCESSES, TOPICS, inputs_of
 from tests.samples import sample
 
 
-def inbox(process: str) -> Inbox:
-    return Inbox(process, inputs_of(process), False, RateLimitedLog(logging.getLogger("test")))
+def inbox(process: str, realtime: bool = False) -> Inbox:
+    return Inbox(process, inputs_of(process), realtime, RateLimitedLog(logging.getLogger("test")))
+
+
+def cmd_vel(tick: int, v: float) -> bytes:
+    return encode(messages.twist_stamped(tick_to_ns(tick), v, 0.0), TOPICS["cmd_vel"].msgtype)
 
 
 # every topic some process waits for: all are header-first types, or Clock
@@ -78,3 +82,61 @@ def test_a_plan_sent_again_is_restamped_not_decoded_and_a_changed_one_is_decoded
     bad.poses[3].pose.position.y = float("inf")
     cb(encode(bad, "nav_msgs/msg/Path"))
     assert box.drops.counts["plan"] == 1 and ("plan", 24) not in box._held
+
+
+def test_the_sim_joins_at_tick_0_without_a_clock_and_takes_the_cmd_vel_stamped_k():
+    box = inbox("sim")
+    box.start_at(0)
+    assert box.wait_first_tick(0.0) == 0
+    cb = box.callback("cmd_vel")
+    cb(cmd_vel(0, 0.5))
+    cb(cmd_vel(0, 9.0))  # a second copy of tick 0: the first one wins
+    cb(cmd_vel(1, 0.7))
+    assert messages.twist_vw(box.take(0, 1.0)["cmd_vel"]) == (0.5, 0.0)
+    cb(cmd_vel(0, 3.0))  # stale: tick 0 is handled
+    assert messages.twist_vw(box.take(1, 1.0)["cmd_vel"]) == (0.7, 0.0)
+    assert box.take(2, 0.05) is None  # neither the stale command nor a later one stands in
+    assert box.drops.counts == {}
+
+
+def test_the_sim_drops_and_counts_a_cmd_vel_stamped_beyond_the_future_window():
+    box = inbox("sim")
+    box.start_at(0)
+    cb = box.callback("cmd_vel")
+    cb(cmd_vel(FUTURE_WINDOW_TICKS, 0.5))  # as far ahead as is believed
+    cb(cmd_vel(FUTURE_WINDOW_TICKS + 1, 0.5))
+    assert box.drops.counts == {"cmd_vel": 1}
+    assert ("cmd_vel", FUTURE_WINDOW_TICKS) in box._held
+    assert ("cmd_vel", FUTURE_WINDOW_TICKS + 1) not in box._held
+
+
+def test_realtime_newest_is_the_newest_stamp_not_the_last_to_come():
+    box = inbox("sim", realtime=True)
+    box.start_at(0)
+    assert box.newest("cmd_vel") is None
+    cb = box.callback("cmd_vel")
+    cb(cmd_vel(5, 0.5))
+    cb(cmd_vel(3, 0.3))  # overtaken on the way
+    tick, msg = box.newest("cmd_vel")
+    assert tick == 5 and messages.twist_vw(msg) == (0.5, 0.0)
+
+
+def test_realtime_a_stamp_far_ahead_of_the_owners_tick_is_dropped_and_counted():
+    box = inbox("sim", realtime=True)
+    box.start_at(0)
+    box.at_tick(10)
+    cb = box.callback("cmd_vel")
+    cb(cmd_vel(10 + FUTURE_WINDOW_TICKS + 1, 9.0))
+    assert box.drops.counts == {"cmd_vel": 1} and box.newest("cmd_vel") is None
+    cb(cmd_vel(10 + FUTURE_WINDOW_TICKS, 0.5))
+    assert box.newest("cmd_vel")[0] == 10 + FUTURE_WINDOW_TICKS and box.drops.counts == {"cmd_vel": 1}
+
+
+def test_realtime_a_stamp_far_ahead_of_the_newest_clock_is_dropped_and_counted():
+    box = inbox("controller", realtime=True)
+    box.callback("clock")(encode(messages.clock(tick_to_ns(20)), TOPICS["clock"].msgtype))
+    cb = box.callback("estimate/ekf")
+    cb(encode(sample("estimate/ekf", tick_to_ns(20 + FUTURE_WINDOW_TICKS + 1)), "nav_msgs/msg/Odometry"))
+    assert box.drops.counts == {"estimate/ekf": 1} and box.newest("estimate/ekf") is None
+    cb(encode(sample("estimate/ekf", tick_to_ns(21)), "nav_msgs/msg/Odometry"))
+    assert box.newest("estimate/ekf")[0] == 21

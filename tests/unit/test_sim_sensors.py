@@ -117,7 +117,7 @@ def test_camera_renders_or_says_why_not_once():
             "print('AGAIN', c.render() is None)\n")
     out = {}
     for gl in ("egl", "disable"):
-        env = dict(os.environ, MUJOCO_GL=gl, PYTHONPATH=str(REPO))
+        env = dict(os.environ, MUJOCO_GL=gl)
         r = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True, text=True,
                            timeout=120)
         assert r.returncode == 0, r.stderr

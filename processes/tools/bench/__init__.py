@@ -19,7 +19,8 @@ Measures, each on this machine, and prints a table and writes JSON (default benc
   CLOCK_MONOTONIC;
 - per-operation costs of the pure cores, in CPU time of the calling thread (robust to a loaded
   machine): EKF step, controller step, mapper update vs map size and beam count, occupancy +
-  costmap, inflation, OMPL solve on `default`. (mapper_update_cost, the mapper's own, times wall.)
+  costmap, inflation, OMPL solve on `default`; the mapper's growth with map size and beam count
+  (cores.mapper_update_cost, map_publish_cost) in wall time.
 - each process's own work (`work`): the first recorded pipeline run's inputs fed to each downstream
   process's shell through its real inbox callbacks, one process at a time, no bus (process_work_ms),
   against the CPU the pipeline spent per sim tick: what the robotics costs, and what the rest is.

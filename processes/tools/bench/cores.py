@@ -1,19 +1,23 @@
 """Per-operation costs of the pure cores, in CPU time of the calling thread (robust to a loaded
 machine): EKF step, controller step, the mapper per scan (on `default`, and against map size and
-beam count), inflation, the planner's solve, the codec, and the sim's tick without the bus."""
+beam count), inflation, the planner's solve, the codec, and the sim's tick without the bus. The
+mapper's growth with map size and beam count (mapper_update_cost, map_publish_cost) times wall."""
 
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 from zenav.common.protocol import messages
 from zenav.common.protocol.clock import DT_S, tick_to_ns
 from zenav.common.protocol.codec import decode, encode
 from zenav.common.protocol.topics import TOPICS
+from zenav.common.scenario.params import Lidar2D, MapperParams, RobotParams
 from zenav.processes.tools.bench.stats import cpu_clock, dist, time_calls
 
-MAPPER_METHOD = "zenav.processes.mapper.timing.mapper_update_cost (update with in-place map and costmap)"
+MAPPER_METHOD = ("zenav.processes.tools.bench.cores.mapper_update_cost "
+                 "(update with in-place map and costmap)")
 
 
 def ekf_step_us(n: int = 2000) -> dict:
@@ -102,12 +106,54 @@ def mapper_default_ms(n_scans: int = 10) -> dict:
             "messages_p50": 1e3 * float(np.median(t_msg)), "cells": float(grid.width * grid.height)}
 
 
+def mapper_update_cost(map_size_m: float, beams: int = 271, scans: int = 60, seed: int = 0) -> float:
+    """Median wall time [ms] of one 2D scan update (trace, log-odds, map and costmap in place) on a
+    map_size_m x map_size_m map at the default resolution: a robot drives a loop among random boxes
+    near the map's centre, so the scans are the same whatever the map's size."""
+    from zenav.common.grid import GridSpec
+    from zenav.processes.mapper.core import MapperCore
+
+    params, lidar = MapperParams(), Lidar2D(beams=beams)
+    grid = GridSpec.covering((map_size_m, map_size_m), params.resolution_m)
+    core = MapperCore(params, grid, RobotParams().inscribed_radius_m)
+    rng = np.random.default_rng(seed)
+    cx = cy = map_size_m / 2
+    boxes = rng.uniform(-8, 8, (30, 2)) + (cx, cy)
+    angles = np.linspace(-math.radians(lidar.fov_deg) / 2, math.radians(lidar.fov_deg) / 2, beams)
+    times = []
+    for k in range(scans):
+        a = 2 * math.pi * k / scans
+        pose = (cx + 3 * math.cos(a), cy + 3 * math.sin(a), a + math.pi / 2)
+        world_angles = pose[2] + angles
+        # ranges to the nearest box (a disc of 0.4 m) along each beam, else no return
+        rel = boxes - pose[:2]
+        along = rel @ np.vstack((np.cos(world_angles), np.sin(world_angles)))  # (boxes, beams)
+        perp2 = (rel ** 2).sum(1)[:, None] - along ** 2
+        r = np.where((along > 0) & (perp2 < 0.16), along - np.sqrt(np.maximum(0.16 - perp2, 0)), np.inf)
+        ranges = r.min(axis=0) + rng.normal(0, 0.01, beams)
+        ranges[ranges > lidar.range_max_m] = np.inf
+        t0 = time.perf_counter()
+        core.update(pose, angles, ranges, lidar.range_max_m)
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times) * 1e3)
+
+
+def map_publish_cost(map_size_m: float, resolution_m: float = MapperParams.resolution_m) -> float:
+    """Wall time [ms] to build and CDR-encode one map message of map_size_m x map_size_m (the part of
+    a scan tick that does grow with the map's area)."""
+    from zenav.common.grid import GridSpec
+
+    grid = GridSpec.covering((map_size_m, map_size_m), resolution_m)
+    occ = np.zeros(grid.shape, np.int8)
+    t0 = time.perf_counter()
+    encode(messages.occupancy_grid(0, resolution_m, grid.origin_xy, occ), "nav_msgs/msg/OccupancyGrid")
+    return (time.perf_counter() - t0) * 1e3
+
+
 def mapper_growth_ms(map_sizes_m=(40, 80, 120, 200), beam_counts=(135, 271, 541, 1081), scans: int = 20) -> dict:
     """Per-scan cost [ms] by square map size (default beams) and by beam count (smallest map), from
-    the mapper's mapper_update_cost(map_size_m, beams); plus map_publish_cost (one map message built
-    and encoded) by size."""
-    from zenav.processes.mapper.timing import map_publish_cost, mapper_update_cost
-
+    mapper_update_cost(map_size_m, beams); plus map_publish_cost (one map message built and
+    encoded) by size."""
     out: dict[str, float] = {}
     for s in map_sizes_m:
         out[f"per_scan_{s}m"] = float(mapper_update_cost(s, 271, scans=scans))

@@ -39,7 +39,7 @@ def bus_open_retry(connect, timeout_s: float = 30.0, namespace: str = "carter"):
 
 
 def _spawn_echo(endpoint: str) -> subprocess.Popen:
-    env = dict(os.environ, PYTHONPATH=str(REPO), RERUN_ANALYTICS="0")
+    env = dict(os.environ, RERUN_ANALYTICS="0")
     return subprocess.Popen([sys.executable, "-m", "zenav.processes.tools.bench", "--echo", endpoint], cwd=REPO, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 

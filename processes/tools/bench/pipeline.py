@@ -120,7 +120,7 @@ def run_pipeline(workdir: Path, record: bool, extra: list[str] = (), py_spy: str
 def _watch(cmd: list[str], endpoint: str, py_spy: str | None, profile_s: float, out: Path):
     """Run the supervisor `cmd` to its end, sampled from /proc and observed on its bus (and by
     py-spy when asked): (supervisor, sampler, observer, py-spy processes, supervisor's log)."""
-    env = dict(os.environ, PYTHONPATH=str(REPO), RERUN_ANALYTICS="0")
+    env = dict(os.environ, RERUN_ANALYTICS="0")
     sup = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     sampler = ProcSampler(sup.pid)
     sampler.start()

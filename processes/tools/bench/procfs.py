@@ -26,7 +26,7 @@ def children(pid: int) -> list[int]:
 
 
 def proc_sample(pid: int) -> dict | None:
-    """cpu_s (utime + stime), rss_mb, hwm_mb and the process name (`-m processes.X` -> X) of pid."""
+    """cpu_s (utime + stime), rss_mb, hwm_mb and the process name (`-m zenav.processes.X` -> X) of pid."""
     try:
         stat = Path(f"/proc/{pid}/stat").read_text()
         status = Path(f"/proc/{pid}/status").read_text()

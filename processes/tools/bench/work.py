@@ -26,7 +26,7 @@ def process_work_ms(run: Path) -> dict:
     from zenav.common.recording.reader import load_run
 
     rec = load_run(run)
-    topics = {name: ticks for t in rec.by_process.values() for name, ticks in t.items()}
+    topics = rec.topics()
     last = max(max(v) for v in topics.values())
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -58,7 +58,7 @@ def _open_shell(name: str, tmp: Path):
     rerun, mcap = RerunSink(tmp / f"{name}.rrd", "bench"), McapSink(tmp / f"{name}.mcap")
     ctx = Context(name, args, sc, None, rerun, log, RateLimitedLog(log))
     shell = importlib.import_module(f"zenav.processes.{name}.shell").Shell(ctx)
-    inputs = inputs_of(name, "ekf", points=sc.sensors.lidar3d is not None)
+    inputs = inputs_of(name, args.drive_with, points=sc.sensors.lidar3d is not None)
     inbox = Inbox(name, inputs, False, ctx.drops)
     feed = [(t, inbox.callback(t)) for t in {i.topic for i in inputs} if t != "clock"]
     feed.append(("clock", inbox.callback("clock")))
