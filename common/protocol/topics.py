@@ -13,7 +13,12 @@ from zenav.common.errors import ConfigError
 
 CLOCK_HZ = 60
 DEFAULT_NAMESPACE = "carter"
-ESTIMATE_MODES = ("ekf", "odom_only", "dead_reckoning")
+ESTIMATE_MODES = ("ekf", "odom_only", "dead_reckoning")  # the estimator's three estimates
+# --drive-with: an estimate alone, driven by blind (the study's modes: no map correction), or
+# "<estimate>+map", that estimate moved into the map frame by the mapper's scan matching (map_odom)
+MAP_SUFFIX = "+map"
+DRIVE_MODES = (*ESTIMATE_MODES, *(m + MAP_SUFFIX for m in ESTIMATE_MODES))
+DEFAULT_DRIVE = "ekf" + MAP_SUFFIX
 PROCESSES = ("sim", "estimator", "mapper", "planner", "controller")
 SUPERVISOR = "supervisor"
 
@@ -41,12 +46,13 @@ class Topic:
 
 
 SCAN_PERIOD = 6  # 10 Hz
-# Streams that change every tick go to Rerun at 10 Hz (the robot's pose at 30 Hz): each log costs
-# ~50 us and more under load, and every tick's values are in the MCAP and the summary anyway.
+# Streams that change every tick go to Rerun at 10 Hz (the robot's pose at 30 Hz): each log has a
+# cost, more under load (docs/benchmarks.md), and every tick's values are in the MCAP and the
+# summary anyway.
 LIVE_EVERY_TICKS = SCAN_PERIOD
 POSE_EVERY_TICKS = 2
-# The map and costmap images (whole-grid, ~1.5 ms each) go to Rerun at 2 Hz, with the scan drawn
-# over them; every map is in the mapper's MCAP.
+# The map and costmap images (whole-grid, the dearest logs; docs/benchmarks.md) go to Rerun at
+# 2 Hz, with the scan drawn over them; every map is in the mapper's MCAP.
 MAP_IMAGE_EVERY_TICKS = 5 * SCAN_PERIOD
 _TOPICS = [
     Topic("clock", "rosgraph_msgs/msg/Clock", "sim", 1),
@@ -61,8 +67,8 @@ _TOPICS = [
     *(Topic(f"estimate/{m}", "nav_msgs/msg/Odometry", "estimator", 1) for m in ESTIMATE_MODES),
     Topic("map", "nav_msgs/msg/OccupancyGrid", "mapper", SCAN_PERIOD),
     Topic("costmap", "nav_msgs/msg/OccupancyGrid", "mapper", SCAN_PERIOD),
-    # map <- odom (the scan-to-map correction of the estimates; Nav2's map -> odom transform): the
-    # planner and controller drive by this composed with estimate/<drive-with>
+    # map <- odom (the scan-to-map correction of the estimates; Nav2's map -> odom transform): in a
+    # "+map" drive mode the planner and controller drive by this composed with the estimate
     Topic("map_odom", "geometry_msgs/msg/TransformStamped", "mapper", SCAN_PERIOD),
     Topic("goal_pose", "geometry_msgs/msg/PoseStamped", SUPERVISOR, None),
     # `plan` changes only on a replan, but lockstep needs to know when to wait for it, so the planner
@@ -100,22 +106,35 @@ class Input:
     latched: bool = False  # on-change input needed once before the first tick, then kept
 
 
-def inputs_of(process: str, drive_with: str = "ekf", points: bool = False) -> list[Input]:
+def drive_estimate(drive_with: str) -> str:
+    """The estimator mode a --drive-with mode drives by ("ekf+map" -> "ekf"); ConfigError when unknown."""
+    if drive_with not in DRIVE_MODES:
+        raise ConfigError(f"--drive-with {drive_with!r}: expected one of {', '.join(DRIVE_MODES)}")
+    return drive_with.removesuffix(MAP_SUFFIX)
+
+
+def map_corrected(drive_with: str) -> bool:
+    """True when the planner and controller drive by the estimate moved by map_odom, False when blind."""
+    drive_estimate(drive_with)
+    return drive_with.endswith(MAP_SUFFIX)
+
+
+def inputs_of(process: str, drive_with: str = DEFAULT_DRIVE, points: bool = False) -> list[Input]:
     """The static schedule: what `process` must hold before it handles a tick. `points`: a 3D
-    LiDAR is fitted (the sim publishes `points`), so the mapper waits for it too."""
-    if drive_with not in ESTIMATE_MODES:
-        raise ConfigError(f"--drive-with {drive_with!r}: expected one of {', '.join(ESTIMATE_MODES)}")
-    estimate = f"estimate/{drive_with}"
+    LiDAR is fitted (the sim publishes `points`), so the mapper waits for it too. The planner and
+    controller wait for map_odom only when they drive by it (a "+map" mode)."""
+    estimate = f"estimate/{drive_estimate(drive_with)}"
     lag = PIPELINE_LAG
+    corr = [Input("map_odom", lag=lag)] if map_corrected(drive_with) else []
     table = {
         "sim": [Input("cmd_vel")],
         # cmd_vel of tick k-1 is what the robot executed between k-1 and k (dead reckoning).
         "estimator": [Input("clock"), Input("odom"), Input("imu"), Input("cmd_vel", lag=1)],
         "mapper": [Input("clock"), Input("scan"), Input(estimate)] + ([Input("points")] if points else []),
-        "planner": [Input("clock"), Input("costmap", lag=lag), Input("map_odom", lag=lag), Input(estimate),
+        "planner": [Input("clock"), Input("costmap", lag=lag), *corr, Input(estimate),
                     Input("goal_pose", latched=True)],
         # scan (and points): the controller's collision guard
-        "controller": [Input("clock"), Input(estimate), Input("plan", lag=lag), Input("map_odom", lag=lag),
+        "controller": [Input("clock"), Input(estimate), Input("plan", lag=lag), *corr,
                        Input("goal_pose", latched=True), Input("scan")]
         + ([Input("points")] if points else []),
     }

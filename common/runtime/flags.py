@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from zenav.common.errors import ZenavError
-from zenav.common.protocol.topics import DEFAULT_NAMESPACE, ESTIMATE_MODES
+from zenav.common.protocol.topics import DEFAULT_DRIVE, DEFAULT_NAMESPACE, DRIVE_MODES
 from zenav.common.scenario.load import load
 from zenav.common.scenario.params import Scenario
 
@@ -32,8 +32,10 @@ def add_common_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario parameter, e.g. --set controller.cruise_speed_mps=0.5")
     p.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
-    p.add_argument("--drive-with", choices=ESTIMATE_MODES, default="ekf",
-                   help="which estimate feeds the mapper, planner and controller")
+    p.add_argument("--drive-with", choices=DRIVE_MODES, default=DEFAULT_DRIVE,
+                   help="the estimate the mapper maps with and the planner and controller drive by: "
+                        "alone (blind, as the study drove) or with +map, moved into the map frame by "
+                        "the mapper's scan matching (default %(default)s)")
     p.add_argument("--realtime", action="store_true", help="pace to the wall clock, nobody waits")
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                    help="zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447")

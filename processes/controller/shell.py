@@ -1,8 +1,9 @@
 """controller: regulated pure pursuit along the plan (Nav2's RPP) with a collision guard.
 
-Subscribes: clock, estimate/<drive-with> (60 Hz), plan (10 Hz, 3 ticks old; pose z = clearance [m]),
-goal_pose (latched), scan (10 Hz) and, when a 3D LiDAR is fitted, points (10 Hz, base_link frame),
-map_odom (10 Hz, 3 ticks old): the estimate is driven by in the map frame (common/drive_pose.py).
+Subscribes: clock, the drive mode's estimate (60 Hz; estimate/ekf for `ekf+map`), plan (10 Hz, 3
+ticks old; pose z = clearance [m]), goal_pose (latched), scan (10 Hz) and, when a 3D LiDAR is
+fitted, points (10 Hz, base_link frame); in a "+map" mode map_odom (10 Hz, 3 ticks old), and the
+estimate is driven by in the map frame, else by itself, blind (common/drive_pose.py).
 Goals: goal_pose only starts the run; the goal driven to is the scenario's goals in order,
 advanced on plan ticks from the drive estimate (common/goals.py GoalSequence), so planner and
 controller switch at the same tick.
@@ -34,8 +35,7 @@ class Shell:
         self.ctx = ctx
         sc = ctx.scenario
         self.core = ControllerCore(sc.controller, sc.robot)
-        self.estimate = f"estimate/{ctx.args.drive_with}"
-        self.drive = DriveInputs(sc, self.estimate)
+        self.drive = DriveInputs(sc, ctx.args.drive_with)
         self.plan: np.ndarray | None = None
         self._plan_poses: list | None = None  # the poses of the Path self.plan was read from
         self.announced = False
@@ -51,7 +51,7 @@ class Shell:
             pose, goal = self.drive.update(tick, inputs)
             msg = inputs.get("plan")
             if msg is not None and msg.poses is not self._plan_poses:
-                # a plan sent again arrives re-stamped with the very same poses (node.Inbox)
+                # a plan sent again arrives re-stamped with the very same poses (zenav.common.runtime.inbox)
                 self.plan = np.column_stack((messages.path_xyyaw(msg), messages.path_z(msg)))
                 self._plan_poses = msg.poses
             self._obstacles(inputs)

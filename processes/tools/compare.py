@@ -1,19 +1,26 @@
-"""`zenav compare`: the study's comparison of its three estimation modes, as one report.
+"""`zenav compare`: the study's three estimation modes driven blind, and ekf+map, as one report.
 
     zenav compare [--scenario NAME] [--seeds N] [--out DIR] [--variant NAME ...] [--set KEY=VALUE ...]
 
 Runs the scenario once per `--drive-with` mode and seed, one after the other, each as its own
 `zenav run` (python -m zenav.processes.supervisor run ... --out DIR/<scenario>/<mode>-s<seed>),
 then reads the runs back and writes DIR/compare.json (every number), DIR/report.md and
-DIR/report.html (the same tables, the figures embedded) and the figures as PNG (compare_report):
-- Table 1, per estimator in the run it drove: mean and RMS position and heading error against ground
-  truth, max position error, ATE, RPE over 1 m, NEES (EKF);
-- Table 2, per mode driving: mean and max deviation of ground truth from the plan, path length,
-  smoothness, share of samples within 0.1/0.2/0.5 m, completion time, collisions, and the RMS error
-  of the pose driven by (the estimate moved into the map frame by the mapper's map_odom);
+DIR/report.html (the same tables, the figures embedded) and the figures as PNG (compare_report).
+The modes (COMPARE_MODES) are the study's: ekf, odom_only and dead_reckoning each driven blind, by
+its own estimate with no map correction (the mapper still maps, the planner plans on that map), and
+beside them ekf+map, the EKF moved into the map frame by the mapper's scan matching (`zenav run`'s
+default).
+- Table 1, per mode, of the estimator it drove by: mean and RMS position and heading error against
+  ground truth, max position error, ATE, RPE over 1 m, NEES (EKF);
+- Table 2, per mode driving: ground truth's deviation from the first plan to each goal (mean, p95,
+  max; share within 0.1/0.2/0.5 m while moving) and from the plan in force (mean, max), replans
+  and those off the plan, path length, smoothness, completion time, collisions, the RMS error
+  of the pose driven by (blind: the estimate; +map: moved by map_odom), and how each run ended
+  (reached goal, collision, timeout, stopped off goal, a crash) with where: ground truth x, y at the
+  end and its distance to the last goal;
 - figures: trajectories (plan, ground truth, estimate) per mode; histograms of position and heading
-  error per mode; bars of mean/max deviation, path length and completion time. With several seeds,
-  every figure shows the mean and the spread (one standard deviation) over seeds.
+  error per mode; bars of mean/max deviation from the first plan, path length and completion time.
+  With several seeds, every figure shows the mean and the spread (one standard deviation) over seeds.
 A variant scenario (by default `high_noise` beside `study`, when it exists) is run the same way and
 shown beside the main one.
 
@@ -38,7 +45,8 @@ import numpy as np
 from zenav.common.errors import ZenavError
 from zenav.common.evaluation.metrics import read_tum
 from zenav.common.geometry import wrap_angle
-from zenav.common.protocol.topics import ESTIMATE_MODES
+from zenav.common.protocol.topics import (DEFAULT_NAMESPACE, DRIVE_MODES, ESTIMATE_MODES, MAP_SUFFIX,
+                                          drive_estimate)
 from zenav.processes.tools import REPO
 from zenav.processes.tools.compare_report import (
     TABLE1,
@@ -50,6 +58,16 @@ from zenav.processes.tools.compare_report import (
 )
 
 RPE_DELTA_M = 1.0
+# the study's three estimators driving blind, and the EKF with scan matching (zenav run's default)
+COMPARE_MODES = (*ESTIMATE_MODES, "ekf" + MAP_SUFFIX)
+DEFINITIONS = {"blind": "ekf, odom_only, dead_reckoning: driven by that estimate alone",
+               "+map": "driven by the estimate moved into the map frame by map_odom",
+               "ended": "reached goal, collision, timeout, stopped off goal (arrived by the estimate, ground "
+                        "truth not within goal_reached_m) or a crash; end_xy_m: ground truth at the end",
+               "ate": "RMSE of position [m], no alignment (start pose known)",
+               "rpe_1m": "RMSE of relative translation [m], pairs 1 m of ground-truth path apart",
+               "nees": "mean over ticks of e^T P^-1 e over (x, y, yaw); band: 95 % for the mean, "
+                       "effective sample count"}
 
 
 # ---- the figures of one run, from its folder --------------------------------------------------
@@ -102,10 +120,10 @@ def rpe_m(gt: np.ndarray, est: np.ndarray, delta_m: float = RPE_DELTA_M) -> floa
     return float(np.sqrt(np.mean(np.sum(err[:, :2, 2] ** 2, axis=1))))
 
 
-def read_run(run_dir: Path) -> dict:
+def read_finished_run(run_dir: Path) -> dict:
     """A finished run: its summary, and per estimator the per-tick errors, ATE, RPE, trajectory."""
     from zenav.common.evaluation.series import plans as plan_series
-    from zenav.common.recording.reader import read_run as read_recording
+    from zenav.common.recording.reader import read_run
 
     summary = json.loads((run_dir / "summary.json").read_text())
     t_gt, gt = read_tum(run_dir / "trajectories" / "ground_truth.tum")
@@ -120,7 +138,7 @@ def read_run(run_dir: Path) -> dict:
         modes[mode] = {"pos_err": np.linalg.norm(e[:, :2] - g[:, :2], axis=1),
                        "heading_err": np.abs(wrap_angle(e[:, 2] - g[:, 2])),
                        "ate_m": ate_m(g, e), "rpe_1m_m": rpe_m(g, e), "xy": e[:, :2]}
-    plans = plan_series(read_recording(run_dir, ("planner",), ("plan",), "carter"))
+    plans = plan_series(read_run(run_dir, ("planner",), ("plan",), DEFAULT_NAMESPACE))
     return {"summary": summary, "gt_xy": gt[:, :2], "modes": modes,
             "plans_xy": [plan[:, :2] for _, plan in plans],
             "t_gt": t_gt, "gt": gt, "plans": plans}
@@ -129,19 +147,33 @@ def read_run(run_dir: Path) -> dict:
 def run_figures(run: dict) -> tuple[dict, dict]:
     """(Table 1 row of the driving estimator, Table 2 row of the drive) of one run."""
     s = run["summary"]
-    mode = s["drive_with"]
-    est = dict(s["estimation"].get(mode, {}))
-    m = run["modes"].get(mode)
+    base = drive_estimate(s["drive_with"])  # the estimator driven by: ekf for both ekf and ekf+map
+    est = dict(s["estimation"].get(base, {}))
+    m = run["modes"].get(base)
     if m is not None:
         est.update(ate_m=m["ate_m"], rpe_1m_m=m["rpe_1m_m"])
-    if mode != "ekf":
+    if base != "ekf":
         est["nees_mean"] = None
     drive = {k: s["path"].get(k) for k, _ in TABLE2 if k not in ("collisions", "drive_pose_rms_m")}
-    # the pose the planner and controller drove by: the estimate moved by the mapper's map_odom
+    # the pose the planner and controller drove by: blind, the estimate; +map, moved by map_odom
     drive.update(collisions=s["collisions"], reached_goal=s["reached_goal"],
-                 drive_pose_rms_m=(s.get("localization") or {}).get("rms_pos_err_m"))
-    return {k: est.get(k) for k, _ in TABLE1} | {"nees_inside": est.get("nees_inside") if mode == "ekf" else None,
-                                                  "nees_band": est.get("nees_band") if mode == "ekf" else None}, drive
+                 drive_pose_rms_m=(s.get("localization") or {}).get("rms_pos_err_m"),
+                 outcome=run_outcome(s), end_xy_m=s.get("end_xy_m"), end_to_goal_m=s.get("end_to_goal_m"))
+    return {k: est.get(k) for k, _ in TABLE1} | {"nees_inside": est.get("nees_inside") if base == "ekf" else None,
+                                                  "nees_band": est.get("nees_band") if base == "ekf" else None}, drive
+
+
+def run_outcome(summary: dict) -> str:
+    """How a run ended: "reached goal", "collision", "timeout", "stopped off goal" (the controller
+    arrived by its estimate, ground truth is not within goal_reached_m), else the supervisor's
+    outcome (a crash, interrupted)."""
+    if summary["collisions"]:
+        return "collision"
+    if summary["reached_goal"]:
+        return "reached goal"
+    if summary["outcome"] == "arrived":
+        return "stopped off goal"
+    return summary["outcome"]
 
 
 def stats(values: list) -> dict:
@@ -184,6 +216,9 @@ def compare_scenario(runs: dict[str, list[dict]]) -> dict:
         table1[mode]["nees_band"] = [r[0]["nees_band"] for r in rows]
         table2[mode] = {k: stats([r[1].get(k) for r in rows]) for k, _ in TABLE2}
         table2[mode]["reached_goal"] = [r[1]["reached_goal"] for r in rows]
+        table2[mode]["outcome"] = [r[1]["outcome"] for r in rows]
+        table2[mode]["end_xy_m"] = [r[1]["end_xy_m"] for r in rows]
+        table2[mode]["end_to_goal_m"] = stats([r[1]["end_to_goal_m"] for r in rows])
     return {"table1": table1, "table2": table2}
 
 
@@ -194,7 +229,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="default", help="built-in name or path to a .toml")
     p.add_argument("--seeds", type=int, default=1, help="runs per mode: the scenario's seed, +1, ...")
     p.add_argument("--out", type=Path, default=None, help="report folder (default recordings/compare-<scenario>)")
-    p.add_argument("--modes", default=",".join(ESTIMATE_MODES), help="comma-separated --drive-with modes")
+    p.add_argument("--modes", default=",".join(COMPARE_MODES),
+                   help="comma-separated --drive-with modes (default %(default)s)")
     p.add_argument("--variant", action="append", default=None, metavar="NAME",
                    help="another scenario beside it (default: high_noise beside study, when it exists)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="passed to every run")
@@ -210,9 +246,9 @@ def main(argv=None) -> int:
     try:
         if args.seeds < 1:
             raise ZenavError(f"--seeds {args.seeds}: expected a whole number >= 1")
-        bad = [m for m in modes if m not in ESTIMATE_MODES]
+        bad = [m for m in modes if m not in DRIVE_MODES]
         if bad or not modes:
-            raise ZenavError(f"--modes: expected some of {', '.join(ESTIMATE_MODES)}, got {args.modes!r}")
+            raise ZenavError(f"--modes: expected some of {', '.join(DRIVE_MODES)}, got {args.modes!r}")
         variants = args.variant if args.variant is not None else (
             ["high_noise"] if args.scenario == "study" and "high_noise" in builtin_names() else [])
         base = {name: load(name).seed for name in [args.scenario, *variants]}
@@ -232,7 +268,7 @@ def main(argv=None) -> int:
                 n += 1
                 run_dir = run_scenario(name, mode, seed, out, args.set, f"[{n}/{total}]", args.reuse)
                 if (run_dir / "summary.json").exists():
-                    collected[name][mode].append(read_run(run_dir))
+                    collected[name][mode].append(read_finished_run(run_dir))
                 else:
                     missing.append(str(run_dir))
             if not collected[name][mode]:
@@ -240,10 +276,7 @@ def main(argv=None) -> int:
     labels = {name: Path(name).stem for name in collected}
     result = {"scenario": labels[args.scenario], "seeds": list(range(base[args.scenario], base[args.scenario] + args.seeds)),
               "modes": modes, "missing_runs": missing,
-              "definitions": {"ate": "RMSE of position [m], no alignment (start pose known)",
-                              "rpe_1m": "RMSE of relative translation [m], pairs 1 m of ground-truth path apart",
-                              "nees": "mean over ticks of e^T P^-1 e over (x, y, yaw); band: 95 % for the mean, "
-                                      "effective sample count"},
+              "definitions": DEFINITIONS,
               "scenarios": {}, "runs": {}}
     pictures = []
     for name, runs in collected.items():

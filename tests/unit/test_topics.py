@@ -4,6 +4,8 @@ import pytest
 
 from zenav.common.errors import ConfigError
 from zenav.common.protocol.topics import (
+    DEFAULT_DRIVE,
+    DRIVE_MODES,
     ESTIMATE_MODES,
     PIPELINE_LAG,
     PROCESSES,
@@ -11,7 +13,9 @@ from zenav.common.protocol.topics import (
     TOPICS,
     Input,
     due_inputs,
+    drive_estimate,
     inputs_of,
+    map_corrected,
     published_by,
     runs_at,
     topic,
@@ -72,7 +76,7 @@ def test_runs_at_follows_each_process_outputs():
 
 
 def test_inputs_of_each_process():
-    def names(process, mode="ekf", **kw):
+    def names(process, mode="ekf+map", **kw):
         return [(i.topic, i.lag, i.latched) for i in inputs_of(process, mode, **kw)]
 
     assert names("sim") == [("cmd_vel", 0, False)]
@@ -81,7 +85,7 @@ def test_inputs_of_each_process():
     assert names("mapper", "odom_only") == [("clock", 0, False), ("scan", 0, False),
                                             ("estimate/odom_only", 0, False)]
     assert names("mapper", points=True)[-1] == ("points", 0, False)
-    assert names("planner", "dead_reckoning") == [
+    assert names("planner", "dead_reckoning+map") == [
         ("clock", 0, False), ("costmap", PIPELINE_LAG, False), ("map_odom", PIPELINE_LAG, False),
         ("estimate/dead_reckoning", 0, False), ("goal_pose", 0, True)]
     assert names("controller") == [("clock", 0, False), ("estimate/ekf", 0, False),
@@ -91,7 +95,36 @@ def test_inputs_of_each_process():
     assert names("controller", points=True)[-1] == ("points", 0, False)
 
 
+def test_the_drive_modes_are_each_estimate_blind_and_with_the_map_correction():
+    assert DRIVE_MODES == ("ekf", "odom_only", "dead_reckoning", "ekf+map", "odom_only+map", "dead_reckoning+map")
+    assert DEFAULT_DRIVE == "ekf+map"
+    for mode in ESTIMATE_MODES:
+        assert drive_estimate(mode) == mode and not map_corrected(mode)
+        assert drive_estimate(mode + "+map") == mode and map_corrected(mode + "+map")
+
+
 @pytest.mark.parametrize("mode", ESTIMATE_MODES)
+def test_blind_modes_drive_without_map_odom_and_the_mapper_maps_with_the_same_estimate(mode):
+    """Blind: the planner and controller never wait for map_odom (lockstep does not hold them for
+    the mapper's correction); +map: both wait for the one of PIPELINE_LAG ticks ago. Either way the
+    mapper maps with the mode's estimate, and only the planner and controller schedules differ."""
+    estimate = f"estimate/{mode}"
+    for process in ("planner", "controller"):
+        blind = inputs_of(process, mode)
+        corrected = inputs_of(process, mode + "+map")
+        assert "map_odom" not in [i.topic for i in blind]
+        assert [i for i in corrected if i.topic == "map_odom"] == [Input("map_odom", lag=PIPELINE_LAG)]
+        assert [i for i in corrected if i.topic != "map_odom"] == blind
+        assert estimate in [i.topic for i in blind]
+    for process in ("sim", "estimator", "mapper"):
+        assert inputs_of(process, mode) == inputs_of(process, mode + "+map")
+    assert Input(estimate) in inputs_of("mapper", mode)
+    # at the planner's tick a blind controller waits for nothing the mapper publishes
+    assert due_inputs(inputs_of("controller", mode), PLAN_PHASE) == ["clock", estimate]
+    assert due_inputs(inputs_of("controller", mode + "+map"), PLAN_PHASE) == ["clock", estimate, "map_odom"]
+
+
+@pytest.mark.parametrize("mode", DRIVE_MODES)
 def test_every_input_is_published_by_another_process_and_due_when_its_reader_runs(mode):
     for process in PROCESSES:
         for i in inputs_of(process, mode, points=True):
@@ -157,8 +190,10 @@ def test_unknown_process_raises_config_error():
 
 
 def test_unknown_drive_with_raises_config_error_listing_the_modes():
-    with pytest.raises(ConfigError, match="--drive-with 'gps'.*ekf, odom_only, dead_reckoning"):
+    with pytest.raises(ConfigError, match="--drive-with 'gps'.*ekf, odom_only, dead_reckoning, ekf\\+map"):
         inputs_of("controller", "gps")
+    with pytest.raises(ConfigError, match="--drive-with 'gps\\+map'"):
+        drive_estimate("gps+map")
 
 
 def test_each_process_publishes_something():
