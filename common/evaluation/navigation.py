@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from zenav.common.footprint import rectangle_corners
+from zenav.common.footprint import points_in_rectangle, rectangle_corners
 from zenav.common.scenario.world import solids
 
 
@@ -35,6 +35,8 @@ def footprint_clearance_to_boxes(poses: np.ndarray, length_m: float, width_m: fl
     0 where they touch or overlap. Convex polygons: the distance is a vertex-to-edge distance."""
     poses = np.atleast_2d(poses)
     n = len(poses)
+    # the corners of every pose at once, in this order of operations (rectangle_corners, per pose,
+    # rounds differently in the last bit)
     c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
     hl, hw = length_m / 2, width_m / 2
     local = np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
@@ -51,19 +53,21 @@ def footprint_clearance_to_boxes(poses: np.ndarray, length_m: float, width_m: fl
         d2 = _segments_distance(box[None, :, None, :], ra[:, None], rb[:, None]).min(axis=(1, 2))
         d = np.minimum(d1, d2)
         overlap = _inside_convex(robot.reshape(-1, 2), box).reshape(n, 4).any(axis=1)
-        overlap |= _box_corner_in_robot(box, poses, hl, hw)
+        overlap |= _box_corner_in_robot(box, poses, length_m, width_m)
         d[overlap] = 0.0
         out = np.minimum(out, d)
     return out
 
 
-def _box_corner_in_robot(box: np.ndarray, poses: np.ndarray, hl: float, hw: float) -> np.ndarray:
+def _box_corner_in_robot(box: np.ndarray, poses: np.ndarray, length_m: float,
+                         width_m: float) -> np.ndarray:
+    """(N,) whether a corner of box (4, 2) lies inside the footprint at each of poses (N, 3)."""
     c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
     dx = box[None, :, 0] - poses[:, 0, None]
     dy = box[None, :, 1] - poses[:, 1, None]
-    u = c[:, None] * dx + s[:, None] * dy
-    v = -s[:, None] * dx + c[:, None] * dy
-    return ((np.abs(u) <= hl) & (np.abs(v) <= hw)).any(axis=1)
+    base = np.stack((c[:, None] * dx + s[:, None] * dy, -s[:, None] * dx + c[:, None] * dy), axis=-1)
+    inside = points_in_rectangle(base.reshape(-1, 2), length_m, width_m, 0.0)
+    return inside.reshape(len(poses), 4).any(axis=1)
 
 
 def ground_truth_clearance(scenario, poses: np.ndarray) -> np.ndarray:
@@ -83,7 +87,9 @@ def ground_truth_clearance(scenario, poses: np.ndarray) -> np.ndarray:
 
 
 def navigation_figures(scenario, gt_poses: np.ndarray, planner_stats: dict) -> dict:
-    """The summary's `navigation` block: ground-truth footprint clearance, planning time, replans."""
+    """The summary's `navigation` block: ground-truth footprint clearance, planning time, and the
+    planner's queries by reason (every query: the first plan to each goal and failed ones too; the
+    replans are counted in the `path` block)."""
     clear = ground_truth_clearance(scenario, gt_poses)
     times = np.asarray(planner_stats.get("planning_time_s", []), dtype=float)
     return {
@@ -95,5 +101,5 @@ def navigation_figures(scenario, gt_poses: np.ndarray, planner_stats: dict) -> d
         "planning_time_p50_s": float(np.median(times)) if len(times) else None,
         "planning_time_max_s": float(times.max()) if len(times) else None,
         "planning_failures": planner_stats.get("failures"),
-        "replan_reasons": planner_stats.get("replan_reasons", {}),
+        "query_reasons": planner_stats.get("replan_reasons", {}),
     }

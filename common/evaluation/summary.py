@@ -1,7 +1,7 @@
 """A run's summary: read its recordings back once, compute the figures, write summary.json and TUM files.
 
 The run is read through zenav.common.evaluation.series (every process instance, restarted ones
-included); everything after that is arrays into the figure functions of metrics, nees, mapquality
+included; the maps streamed one at a time); everything after that is arrays into the figure functions of metrics, nees, mapquality
 and navigation. The series of per-tick errors also go to the run's Rerun recording.
 """
 
@@ -20,7 +20,8 @@ from zenav.common.evaluation.nees import nees_series, nees_summary
 from zenav.common.geometry import compose, wrap_angle
 from zenav.common.goals import goals_visited
 from zenav.common.protocol.clock import CLOCK_HZ, ns_to_tick
-from zenav.common.protocol.topics import DEFAULT_NAMESPACE, ESTIMATE_MODES, PIPELINE_LAG
+from zenav.common.protocol.topics import (DEFAULT_NAMESPACE, ESTIMATE_MODES, PIPELINE_LAG, drive_estimate,
+                                          map_corrected)
 from zenav.common.recording.versions import library_versions
 
 ENDING_EVENTS = ("arrived", "collision", "timeout")
@@ -51,17 +52,16 @@ def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: f
         "seed": scenario.seed,
         "drive_with": drive_with,
         **_arrival(scenario, events, gt_ticks, gt, end_tick, wall_time_s),
-        "replans": max(0, len(plans) - 1),
         "estimation": estimation,
         "localization": localization,
-        "path": path_metrics(gt[:, :3], gt_ticks, plans, completion),
-        "events": events,
     }
-    summary["process_stats"] = stats = _process_stats(out)
+    stats = _process_stats(out)
+    summary["path"] = path_metrics(gt, gt_ticks, plans, completion, plan_reasons(stats))
+    summary["events"] = events
+    summary["process_stats"] = stats
     summary["navigation"] = navigation_figures(scenario, gt[:, :3], stats.get("planner", {}))
-    maps = series.maps(rec)
     # the map is scored against the whole ground truth, also what the sim stepped after the end
-    summary["map"] = map_figures(scenario, maps.grid, maps.ticks, maps.arrays(), gt_ticks_all, gt_all[:, :2])
+    summary["map"] = map_figures(scenario, series.maps(out, namespace), gt_ticks_all, gt_all[:, :2])
     summary["versions"] = library_versions()
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
@@ -88,8 +88,11 @@ def _arrival(scenario, events: list[dict], gt_ticks: np.ndarray, gt: np.ndarray,
         i = min(int(np.searchsorted(gt_ticks, end_tick)), len(gt) - 1)
         reached = bool(np.hypot(gt[i, 0] - goal[0], gt[i, 1] - goal[1]) <= scenario.goal_reached_m)
     sim_time = float(gt_ticks[-1] / CLOCK_HZ) if len(gt_ticks) else 0.0
+    end = [float(gt[-1, 0]), float(gt[-1, 1])] if len(gt) else None  # ground truth at the end tick
     return {
         "reached_goal": reached,
+        "end_xy_m": end,
+        "end_to_goal_m": None if end is None else float(np.hypot(end[0] - goal[0], end[1] - goal[1])),
         "goals_visited": goals_visited(scenario.goal_poses, gt[gt_ticks <= end_tick, :2], scenario.goal_reached_m),
         "collisions": len(collisions),
         "collided_with": sorted({e.get("body", "?") for e in collisions}),
@@ -118,10 +121,12 @@ def _estimation(rec, out: Path, gt_ticks: np.ndarray, gt: np.ndarray, drive_with
         estimation[mode] = estimation_errors(ref[:, :3], est.states[:, :3])
         rerun.series(f"metrics/position_error/{mode}", est.ticks,
                      np.linalg.norm(est.states[:, :2] - ref[:, :2], axis=1))
-        if mode == drive_with:
-            corrections = series.corrections(rec)
-            localization = {"drive_with": drive_with,
-                            **drive_pose_errors(est.ticks, est.states, ref, *corrections)}
+        if mode == drive_estimate(drive_with):
+            # the pose the planner and controller drove by: blind, the estimate itself
+            corrected = map_corrected(drive_with)
+            errors = (drive_pose_errors(est.ticks, est.states, ref, *series.corrections(rec)) if corrected
+                      else estimation[mode])
+            localization = {"drive_with": drive_with, "map_corrected": corrected, **errors}
     for mode, (est, ref) in matched.items():
         pose, gt_pose = est.states[:, :3], ref[:, :3]
         rerun.series(f"metrics/heading_error/{mode}", est.ticks, np.abs(wrap_angle(pose[:, 2] - gt_pose[:, 2])))
@@ -145,6 +150,16 @@ def drive_pose_errors(ticks: np.ndarray, est: np.ndarray, gt: np.ndarray, c_tick
     identity = (0.0, 0.0, 0.0)
     pose = np.array([compose(tuple(corr[i]) if i >= 0 else identity, tuple(e[:3])) for i, e in zip(held, est)])
     return estimation_errors(gt[:, :3], pose)
+
+
+def plan_reasons(stats: dict) -> dict[int, str]:
+    """{tick: reason} of every plan the planner made, from the queries in the stats of each of its
+    instances (planner, planner.1, ...; one killed before writing its stats leaves none)."""
+    out = {}
+    for name, s in stats.items():
+        if name == "planner" or name.startswith("planner."):
+            out.update({int(q["tick"]): q["reason"] for q in s.get("queries", []) if q["status"] == "replanned"})
+    return out
 
 
 def _process_stats(out: Path) -> dict:

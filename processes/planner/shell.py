@@ -1,7 +1,8 @@
 """planner: paths the robot can drive, from the current estimate to the goal, over the costmap.
 
-Subscribes: clock, costmap and map_odom (10 Hz, 3 ticks old), estimate/<drive-with>, goal_pose
-(latched); it plans from the estimate moved into the map frame (common/drive_pose.py).
+Subscribes: clock, costmap (10 Hz, 3 ticks old), the drive mode's estimate (estimate/ekf for
+`ekf+map`), goal_pose (latched) and, in a "+map" mode, map_odom (10 Hz, 3 ticks old); it plans from
+the estimate itself (blind) or moved into the map frame by map_odom (common/drive_pose.py).
 Goals: goal_pose only starts the run; the goal driven to is the scenario's goals in order,
 advanced on plan ticks from the drive estimate (common/goals.py GoalSequence), so planner and
 controller switch at the same tick.
@@ -44,10 +45,12 @@ class Shell:
         sc = ctx.scenario
         self.ctx = ctx
         self.core = PlannerCore(sc.planner, sc.robot, sc.seed)
-        self.estimate = f"estimate/{ctx.args.drive_with}"
-        self.drive = DriveInputs(sc, self.estimate)
+        self.drive = DriveInputs(sc, ctx.args.drive_with)
+        self.estimate = self.drive.estimate
         self._sent: tuple = (None, [])  # the plan last sent and its PoseStamped list
-        ctx.stats.update(planning_time_s=[], plan_checks=[], replan_reasons={}, failures=0,
+        # queries: each query's tick, status and reason, so the summary can give every published
+        # plan the reason it was made for (common/evaluation/metrics.py path_metrics)
+        ctx.stats.update(planning_time_s=[], plan_checks=[], replan_reasons={}, queries=[], failures=0,
                          planner=sc.planner.planner, motion_model=sc.planner.motion_model)
 
     def on_tick(self, tick: int, inputs: dict):
@@ -68,12 +71,13 @@ class Shell:
         v = float(messages.odometry_state(inputs[self.estimate])[3])
         result = self.core.update(cost, GridSpec.of_message(inputs["costmap"]), pose, goal, v)
         if result.status != "ok":
-            self._report(result, time.perf_counter() - t0)
+            self._report(tick, result, time.perf_counter() - t0)
         return [("plan", self._message(tick, result.path))]
 
-    def _report(self, result: PlanResult, planning_time_s: float) -> None:
+    def _report(self, tick: int, result: PlanResult, planning_time_s: float) -> None:
         """A query was made this tick: its stats, a log line, and the new plan in Rerun."""
         stats = self.ctx.stats
+        stats["queries"].append({"tick": tick, "status": result.status, "reason": result.reason})
         stats["planning_time_s"].append(planning_time_s)
         stats["plan_checks"].append(result.info.get("checks", 0))
         stats["replan_reasons"][result.reason] = stats["replan_reasons"].get(result.reason, 0) + 1

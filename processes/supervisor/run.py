@@ -99,8 +99,12 @@ def print_summary(summary: dict, out: Path) -> None:
              (f"outcome: {summary['outcome']}   reached goal: {summary['reached_goal']}   "
               f"collisions: {summary['collisions']}   sim {summary['sim_time_s']:.1f} s in "
               f"{summary['wall_time_s']:.1f} s wall ({summary['realtime_factor']:.1f}x)")]
+    end = summary.get("end_xy_m")
+    if end is not None:
+        lines.append(f"ended at x {end[0]:.3f} m, y {end[1]:.3f} m (ground truth), "
+                     f"{summary['end_to_goal_m']:.3f} m from the goal")
     lines += _estimation_lines(summary)
-    lines.append(_path_line(summary["path"]))
+    lines += _path_lines(summary["path"])
     print("\n".join(lines))
 
 
@@ -110,17 +114,24 @@ def _estimation_lines(summary: dict) -> list[str]:
         lines.append(f"{mode:>16} {e['mean_pos_err_m']:9.4f} {e['rms_pos_err_m']:9.4f} {e['max_pos_err_m']:9.4f} "
                      f"{e['mean_heading_err_rad']:9.4f} {e['rms_heading_err_rad']:9.4f}")
     loc = summary.get("localization")
-    if loc:  # what the planner and controller drove by: the estimate moved by the map correction
-        lines.append(f"{'in map (drive)':>16} {loc['mean_pos_err_m']:9.4f} {loc['rms_pos_err_m']:9.4f} "
+    if loc:  # what the planner and controller drove by: the estimate moved by map_odom, or itself (blind)
+        label = "in map (drive)" if loc["map_corrected"] else "blind (drive)"
+        lines.append(f"{label:>16} {loc['mean_pos_err_m']:9.4f} {loc['rms_pos_err_m']:9.4f} "
                      f"{loc['max_pos_err_m']:9.4f} {loc['mean_heading_err_rad']:9.4f} {loc['rms_heading_err_rad']:9.4f}")
     return lines
 
 
-def _path_line(path: dict) -> str:
+def _path_lines(path: dict) -> list[str]:
+    """Ground truth against the first plan to each goal (reference) and against the plan in force
+    (tracking, which replans keep small), the replans, length and time."""
     def f(v, fmt=".3f"):
         return "n/a" if v is None else format(v, fmt)
 
-    return (f"path: mean dev {f(path['mean_dev_m'])} m, max dev {f(path['max_dev_m'])} m, "
-            f"length {f(path['length_m'], '.2f')} m (planned {f(path['planned_length_m'], '.2f')} m), "
-            f"within 0.1/0.2/0.5 m {f(path['within_0_1_pct'], '.0f')}/{f(path['within_0_2_pct'], '.0f')}/"
-            f"{f(path['within_0_5_pct'], '.0f')} %, completion {f(path['completion_time_s'], '.2f')} s")
+    return [(f"path vs first plan: mean {f(path['reference_dev_mean_m'])} m, p95 {f(path['reference_dev_p95_m'])} m, "
+             f"max {f(path['reference_dev_max_m'])} m, within 0.1/0.2/0.5 m while moving "
+             f"{f(path['reference_within_0_1_pct'], '.0f')}/{f(path['reference_within_0_2_pct'], '.0f')}/"
+             f"{f(path['reference_within_0_5_pct'], '.0f')} % ({len(path['legs'])} legs)"),
+            (f"path vs plan in force: mean {f(path['tracking_dev_mean_m'])} m, max {f(path['tracking_dev_max_m'])} m; "
+             f"replans {path['replans']} ({path['replans_off_plan']} off the plan); "
+             f"length {f(path['length_m'], '.2f')} m (planned {f(path['planned_length_m'], '.2f')} m), "
+             f"completion {f(path['completion_time_s'], '.2f')} s")]

@@ -7,16 +7,25 @@ import base64
 from pathlib import Path
 
 import numpy as np
+from zenav.common.protocol.topics import drive_estimate
 
-COLORS = {"ekf": "tab:green", "odom_only": "tab:blue", "dead_reckoning": "tab:purple"}
+COLORS = {"ekf": "tab:green", "odom_only": "tab:blue", "dead_reckoning": "tab:purple",
+          "ekf+map": "tab:olive", "odom_only+map": "tab:cyan", "dead_reckoning+map": "tab:pink"}
 TABLE1 = [("mean_pos_err_m", "mean pos err [m]"), ("rms_pos_err_m", "RMS pos err [m]"),
           ("max_pos_err_m", "max pos err [m]"), ("mean_heading_err_rad", "mean hdg err [rad]"),
           ("rms_heading_err_rad", "RMS hdg err [rad]"), ("ate_m", "ATE [m]"), ("rpe_1m_m", "RPE 1 m [m]"),
           ("nees_mean", "NEES (3 dof)")]
-TABLE2 = [("mean_dev_m", "mean dev [m]"), ("max_dev_m", "max dev [m]"), ("length_m", "path length [m]"),
-          ("smoothness_rad", "smoothness [rad]"), ("within_0_1_pct", "within 0.1 m [%]"),
-          ("within_0_2_pct", "within 0.2 m [%]"), ("within_0_5_pct", "within 0.5 m [%]"),
-          ("completion_time_s", "completion [s]"), ("collisions", "collisions"),
+# the path columns: "ref" is ground truth against the first plan to each goal (the study's
+# deviation), "tracking" against the plan in force, which replans keep within the planner's
+# replan_off_plan_m; the within shares are of the reference, over the samples while moving
+# (common/evaluation/metrics.py)
+WITHIN_KEYS = ("reference_within_0_1_pct", "reference_within_0_2_pct", "reference_within_0_5_pct")
+TABLE2 = [("reference_dev_mean_m", "ref dev mean [m]"), ("reference_dev_p95_m", "ref dev p95 [m]"),
+          ("reference_dev_max_m", "ref dev max [m]"), ("reference_within_0_1_pct", "ref within 0.1 m [%]"),
+          ("reference_within_0_2_pct", "ref within 0.2 m [%]"), ("reference_within_0_5_pct", "ref within 0.5 m [%]"),
+          ("tracking_dev_mean_m", "tracking dev mean [m]"), ("tracking_dev_max_m", "tracking dev max [m]"),
+          ("replans", "replans"), ("replans_off_plan", "replans off plan"), ("length_m", "path length [m]"),
+          ("smoothness_rad", "smoothness [rad]"), ("completion_time_s", "completion [s]"), ("collisions", "collisions"),
           ("drive_pose_rms_m", "drive pose RMS err [m]")]
 
 
@@ -39,9 +48,10 @@ def figures(name: str, runs: dict[str, list[dict]], out: Path) -> list[tuple[str
                 ax.plot(*plan.T, "--", color="orange", lw=1.4 if n == 0 else 0.8, alpha=1 if n == 0 else 0.5,
                         label="plan" if n == 0 else ("replans" if n == 1 else None))
             ax.plot(*r["gt_xy"].T, "k-", lw=1.0, alpha=1 if first else 0.35, label="ground truth" if first else None)
-            if mode in r["modes"]:
-                ax.plot(*r["modes"][mode]["xy"].T, color=COLORS[mode], lw=1.0, alpha=1 if first else 0.35,
-                        label=f"{mode} estimate" if first else None)
+            base = drive_estimate(mode)
+            if base in r["modes"]:
+                ax.plot(*r["modes"][base]["xy"].T, color=COLORS[mode], lw=1.0, alpha=1 if first else 0.35,
+                        label=f"{base} estimate" if first else None)
         ax.set_title(f"{name}: driving with {mode}" + (f" ({seeds} seeds)" if seeds > 1 else ""))
         ax.set_aspect("equal")
         ax.set_xlabel("x [m]")
@@ -53,7 +63,7 @@ def figures(name: str, runs: dict[str, list[dict]], out: Path) -> list[tuple[str
     for col, mode in enumerate(modes):
         for row, (key, unit) in enumerate((("pos_err", "position error [m]"), ("heading_err", "heading error [rad]"))):
             ax = axes[row][col]
-            series = [r["modes"][mode][key] for r in runs[mode] if mode in r["modes"]]
+            series = [r["modes"][drive_estimate(mode)][key] for r in runs[mode] if drive_estimate(mode) in r["modes"]]
             top = max(float(np.max(s)) for s in series) or 1.0
             bins = np.linspace(0.0, top, 31)
             dens = np.array([np.histogram(s, bins=bins, density=True)[0] for s in series])
@@ -75,7 +85,8 @@ def bar_figure(tables: dict[str, dict], out: Path) -> tuple[str, str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    keys = [("mean_dev_m", "mean deviation [m]"), ("max_dev_m", "max deviation [m]"),
+    keys = [("reference_dev_mean_m", "mean deviation from first plan [m]"),
+            ("reference_dev_max_m", "max deviation from first plan [m]"),
             ("length_m", "path length [m]"), ("completion_time_s", "completion time [s]")]
     fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.8))
     names = list(tables)
@@ -92,7 +103,7 @@ def bar_figure(tables: dict[str, dict], out: Path) -> tuple[str, str]:
         ax.set_title(label)
     if len(names) > 1:
         axes[0].legend(fontsize=7)
-    return _save(fig, out / "path_bars.png", "Ground truth against the plan, per mode driving"
+    return _save(fig, out / "path_bars.png", "Ground truth against the first plan to each goal, per mode driving"
                  + (f" ({' | '.join(names)}, left to right in each group)" if len(names) > 1 else "")
                  + "; error bars: one standard deviation over seeds")
 
@@ -107,6 +118,17 @@ def _save(fig, path: Path, caption: str) -> tuple[str, str]:
 
 
 # ---- the report ----------------------------------------------------------------------------------
+# Table 2's last columns, how each run ended: per seed its outcome and ground truth x, y at the end,
+# and the end's distance to the last goal (mean over seeds)
+ENDED = ("ended", "end x, y [m]", "end to goal [m]")
+
+
+def ended_cells(row: dict) -> list[str]:
+    """The ENDED cells of a Table 2 row: per seed, in seed order, "; "-separated."""
+    xy = "; ".join("n/a" if p is None else f"{p[0]:.2f}, {p[1]:.2f}" for p in row["end_xy_m"])
+    return ["; ".join(row["outcome"]), xy, cell(row["end_to_goal_m"], ".3f")]
+
+
 def cell(st: dict, fmt: str = ".4f") -> str:
     """A table cell: the mean, and ± the standard deviation over several seeds."""
     if st["mean"] is None:
@@ -117,20 +139,24 @@ def cell(st: dict, fmt: str = ".4f") -> str:
 def tables_md(name: str, t: dict) -> list[str]:
     """Tables 1 and 2 of one scenario as Markdown lines."""
     lines = [f"### {name}: Table 1, estimators against ground truth (each in the run it drove)", "",
-             "| estimator | " + " | ".join(label for _, label in TABLE1) + " | NEES inside band |",
+             "| driving with | " + " | ".join(label for _, label in TABLE1) + " | NEES inside band |",
              "|---" * (len(TABLE1) + 2) + "|"]
     for mode, row in t["table1"].items():
         inside = row["nees_inside"]
         lines.append(f"| {mode} | " + " | ".join(cell(row[k], ".2f" if k == "nees_mean" else ".4f") for k, _ in TABLE1)
-                     + f" | {'n/a' if mode != 'ekf' else ', '.join(str(v) for v in inside)} |")
+                     + f" | {'n/a' if drive_estimate(mode) != 'ekf' else ', '.join(str(v) for v in inside)} |")
     lines += ["", f"### {name}: Table 2, ground truth against the plan, per mode driving", "",
-              "| driving with | " + " | ".join(label for _, label in TABLE2) + " | reached goal |",
-              "|---" * (len(TABLE2) + 2) + "|"]
+              ("ref: against the first plan made to each goal, fixed for the goal's leg (the study's "
+               "deviation; within shares over the samples while moving); tracking: against the plan in "
+               "force, which the planner replaces once the robot is off it."), "",
+              "| driving with | " + " | ".join(label for _, label in TABLE2) + " | " + " | ".join(ENDED) + " |",
+              "|---" * (len(TABLE2) + 1 + len(ENDED)) + "|"]
     for mode, row in t["table2"].items():
-        fmts = {"length_m": ".2f", "completion_time_s": ".2f", "collisions": ".1f"}
-        fmts.update({k: ".1f" for k in ("within_0_1_pct", "within_0_2_pct", "within_0_5_pct")})
+        fmts = {"length_m": ".2f", "completion_time_s": ".2f", "collisions": ".1f", "replans": ".1f",
+                "replans_off_plan": ".1f"}
+        fmts.update({k: ".1f" for k in WITHIN_KEYS})
         lines.append(f"| {mode} | " + " | ".join(cell(row[k], fmts.get(k, ".4f")) for k, _ in TABLE2)
-                     + f" | {', '.join(str(v) for v in row['reached_goal'])} |")
+                     + " | " + " | ".join(ended_cells(row)) + " |")
     return lines + [""]
 
 
@@ -140,6 +166,12 @@ def write_report(result: dict, out: Path, pictures: list[tuple[str, str]]) -> No
     head = [f"# zenav compare: {result['scenario']}", "",
             f"Seeds {', '.join(map(str, seeds))}; one run per mode and seed (`zenav run --drive-with MODE`)."
             + (" Cells: mean ± standard deviation over seeds." if len(seeds) > 1 else ""), "",
+            "ekf, odom_only, dead_reckoning: the planner and controller drive by that estimate alone, blind "
+            "(the study's comparison; the mapper still maps with its scan matching and the planner plans on "
+            "that map). A mode ending in +map drives by the estimate moved into the map frame by the "
+            "mapper's scan matching (map_odom), `zenav run`'s default ekf+map. \"ended\": reached goal, "
+            "collision, timeout, stopped off goal (arrived by the estimate, ground truth not within "
+            "goal_reached_m) or a crash; end x, y: ground truth where the run ended.", "",
             "ATE: RMSE of position with no alignment (the start pose is known, so none is applied); "
             "RPE: translation RMSE over pose pairs 1 m of ground-truth path apart (evo's definition). "
             "NEES: the EKF's mean over (x, y, yaw); its 95 % chi-square band for the mean uses the "

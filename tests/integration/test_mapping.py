@@ -23,7 +23,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def run(scenario: str, out: Path) -> dict:
-    env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
+    env = dict(os.environ, RERUN_ANALYTICS="0")
     result = subprocess.run([sys.executable, "-m", "zenav.processes.supervisor", "run", "--scenario", scenario,
                              "--out", str(out), "--quiet"], cwd=REPO, env=env, capture_output=True,
                             text=True, timeout=300)

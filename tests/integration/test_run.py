@@ -21,7 +21,7 @@ RUN_TIMEOUT_S = 300
 
 
 def zenav(*args, timeout=RUN_TIMEOUT_S) -> subprocess.CompletedProcess:
-    env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONPATH=str(REPO))
+    env = dict(os.environ, RERUN_ANALYTICS="0")
     return subprocess.run([sys.executable, "-m", "zenav.processes.supervisor", *args], cwd=REPO, env=env,
                           capture_output=True, text=True, timeout=timeout)
 
@@ -52,9 +52,17 @@ def test_default_run_reaches_the_goal_without_collision(default_run):
                     "rms_heading_err_rad"}
         assert required <= set(e)
         assert all(np.isfinite(e[k]) for k in required)
-    for key in ("mean_dev_m", "max_dev_m", "length_m", "planned_length_m", "smoothness_rad",
-                "within_0_1_pct", "within_0_2_pct", "within_0_5_pct", "completion_time_s"):
+    for key in ("reference_dev_mean_m", "reference_dev_p95_m", "reference_dev_max_m", "tracking_dev_mean_m",
+                "tracking_dev_max_m", "reference_within_0_1_pct", "reference_within_0_2_pct",
+                "reference_within_0_5_pct", "length_m", "planned_length_m", "smoothness_rad", "completion_time_s"):
         assert summary["path"][key] is not None, key
+    path = summary["path"]
+    assert len(path["legs"]) >= 1 and path["replans"] == sum(leg["replans"] for leg in path["legs"])
+    # every plan the run published has the reason its query gave (none unknown)
+    assert sum(path["replan_reasons"].values()) == path["replans"] and "unknown" not in path["replan_reasons"]
+    for leg in path["legs"]:  # a leg never replanned has one plan: both deviations are from it
+        if leg["replans"] == 0:
+            assert leg["reference_dev_max_m"] == leg["tracking_dev_max_m"]
     assert summary["realtime_factor"] > 0
     assert "reached goal: True" in result.stdout
 

@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 
+from zenav.common.evaluation.metrics import OFF_PLAN_REASON
 from zenav.common.grid import LETHAL, UNKNOWN
 from zenav.common.scenario.params import PlannerParams
 from zenav.processes.planner.core import PlannerCore, plan_path
@@ -143,7 +144,8 @@ def test_leaving_the_plan_or_a_new_goal_triggers_a_replan():
     core = PlannerCore(PlannerParams(), ROBOT, seed=1)
     core.update(cost, grid, (1.5, 3.0, 0.0), (6.5, 3.0, 0.0))
     off = core.update(cost, grid, (1.5, 3.0 + core.params.replan_off_plan_m + 0.6, 0.0), (6.5, 3.0, 0.0))
-    assert (off.status, off.reason) == ("replanned", "off the plan")
+    # the summary counts replans off the plan by this reason (common/evaluation/metrics.py)
+    assert (off.status, off.reason) == ("replanned", OFF_PLAN_REASON)
     new = core.update(cost, grid, (1.5, 3.9, 0.0), (6.5, 1.5, 0.0))
     assert (new.status, new.reason) == ("replanned", "new goal")
     assert np.allclose(new.path[-1, :2], (6.5, 1.5), atol=0.05)
