@@ -89,6 +89,13 @@ def _check_values(s: Scenario, where: str) -> None:
         raise ConfigError(f"{where}: goals: expected at least one [[goals]] entry")
     if s.time_limit_s <= 0:
         raise ConfigError(f"{where}: time_limit_s: expected a positive number, got {s.time_limit_s}")
+    r = s.robot
+    if r.payload_kg < 0 or r.motor_time_constant_s <= 0 or r.motor_torque_limit_nm <= 0:
+        raise ConfigError(f"{where}: robot: expected payload_kg >= 0, motor_time_constant_s > 0 and "
+                          f"motor_torque_limit_nm > 0, got {r.payload_kg}, {r.motor_time_constant_s}, "
+                          f"{r.motor_torque_limit_nm}")
+    if not 0 <= r.motor_gain_mismatch < 1:
+        raise ConfigError(f"{where}: robot.motor_gain_mismatch: expected 0 <= g < 1, got {r.motor_gain_mismatch}")
     if s.ekf.odom_mode not in ("velocity", "pose"):
         raise ConfigError(f"{where}: ekf.odom_mode: expected velocity or pose, got {s.ekf.odom_mode!r}")
     if s.planner.planner not in PlannerParams.PLANNERS:

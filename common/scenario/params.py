@@ -24,8 +24,21 @@ class RobotParams:
     length_m: float = 0.730
     width_m: float = 0.499
     height_m: float = 0.280
-    mass_kg: float = 53.0
+    mass_kg: float = 53.0  # [kg] empty (RMP Lite 220 sheet); models/carter.xml's masses add up to it
+    payload_kg: float = 0.0  # [kg] carried, added to the chassis (the RMP Lite 220's standard load: 50 kg)
     cmd_timeout_s: float = 0.5  # [s] sim time without a fresh cmd_vel before the watchdog brakes
+    # Each wheel's hub motor and its drive (processes/sim/motor.py): a PI speed loop on the wheel's
+    # measured speed, tuned on the empty robot for a critically damped closed loop with both poles
+    # at -1 / motor_time_constant_s. [s] assumed: tens of ms is what AMR hub-motor speed loops give.
+    motor_time_constant_s: float = 0.05
+    # [N m] per wheel, the drive's current limit: 103 kg (53 kg + the 50 kg standard load) at
+    # 2 m/s^2 plus castor drag needs ~15.5 N m on a 0.14 m wheel; 20 N m (280 W at 2 m/s) is within
+    # the peak of the RMP Lite 220's 11-inch hub motors (assumed; the sheet gives no torque).
+    motor_torque_limit_nm: float = 20.0
+    # the two speed loops' gains differ: the left wheel turns at (1 - g/2), the right at (1 + g/2)
+    # of its reference (assumed: 0.5 %, the order of the left/right asymmetry UMBmark finds in
+    # uncalibrated differential drives). Only the commands do not see it: the encoders do.
+    motor_gain_mismatch: float = 0.005
 
     @property
     def inscribed_radius_m(self) -> float:
@@ -124,13 +137,14 @@ NOISE_PROFILES: dict[str, dict[str, object]] = {
         accel_sigma_mps2=0.05, accel_bias_mps2=0.0, accel_bias_walk_mps2_sqrt_s=0.0,
         lidar_range_sigma_m=0.0, lidar_dropout_prob=0.0),
     # What a calibrated AMR's wheel odometry and a MEMS IMU do: 4096-count encoders, wheel radii off
-    # by 0.05 % either way (0.1 % left-right: what UMBmark calibration leaves), yaw over-reported by
-    # 1 % in turns (scrub), a gyro bias of 0.001 rad/s that random-walks, a biased accelerometer,
-    # and a LiDAR with 1 cm range noise and 1 % dropouts.
+    # by 0.05 % either way (0.1 % left-right: what UMBmark calibration leaves), a gyro bias of
+    # 0.001 rad/s that random-walks, a biased accelerometer, and a LiDAR with 1 cm range noise and
+    # 1 % dropouts. No synthetic slip: the encoders read the wheels' real rotation, so the physics'
+    # slip (models/carter.xml, processes/sim/motor.py) is in the odometry already.
     "realistic": dict(
         odom_from="encoders", encoder_counts_per_rev=4096, encoder_sigma_rad=0.0,
-        wheel_radius_error_left=0.0005, wheel_radius_error_right=-0.0005, slip_turn_fraction=0.01,
-        slip_turn_sigma=0.005, odom_xy_sigma_m=0.0, odom_yaw_sigma_rad=0.0, odom_v_sigma_mps=0.0,
+        wheel_radius_error_left=0.0005, wheel_radius_error_right=-0.0005, slip_turn_fraction=0.0,
+        slip_turn_sigma=0.0, odom_xy_sigma_m=0.0, odom_yaw_sigma_rad=0.0, odom_v_sigma_mps=0.0,
         odom_w_sigma_radps=0.0, gyro_sigma_radps=0.01, gyro_bias_radps=0.001,
         gyro_bias_walk_radps_sqrt_s=1e-4, accel_sigma_mps2=0.05, accel_bias_mps2=0.02,
         accel_bias_walk_mps2_sqrt_s=1e-3, lidar_range_sigma_m=0.01, lidar_dropout_prob=0.01),
@@ -193,12 +207,14 @@ class EkfParams:
     odom_xy_sigma_m: float = 0.05  # [m] pose mode only
     odom_yaw_sigma_rad: float = 0.02  # [rad] pose mode only
     odom_v_sigma_mps: float = 0.02  # [m/s]
-    # odometry's yaw rate lags the chassis and under-reports turns (scrub, slip): it is trusted far
-    # less than the gyro, and less the faster the robot turns
+    # odometry's yaw rate carries the wheels' radius mismatch, a systematic error a white R cannot
+    # describe: it is trusted far less than the gyro (whose bias the filter tracks)
     odom_w_sigma_radps: float = 0.1  # [rad/s]
     # [rad/s] with both encoders still (v = w = 0 exactly): the chassis is not turning; 0: off
     odom_w_sigma_at_rest_radps: float = 0.002
-    odom_w_sigma_per_radps: float = 0.5  # yaw-rate error per unit yaw rate
+    # yaw-rate error per unit yaw rate: scrub on turns (the motor and contact model slips < 0.01 %
+    # of an on-the-spot turn; 1 % allows for floors less even than the sim's)
+    odom_w_sigma_per_radps: float = 0.01
     odom_w_sigma_per_mps: float = 0.1  # [rad/m] per unit speed (unequal wheel radii); at rest it is exact
     gyro_sigma_radps: float = 0.01  # [rad/s]
     init_xy_sigma_m: float = 0.002  # the start pose is known

@@ -2,8 +2,9 @@
 
 MuJoCo and numpy only: no bus, no logging, no wall clock; randomness comes from the generator
 passed in, so a seeded run is the same run. One tick is DT_S of physics (several MuJoCo substeps)
-under a (v, w) command that the differential drive limits; the shell (processes/sim/shell.py)
-turns each tick's Frame into messages.
+under a (v, w) command that the differential drive limits and the wheel drives (processes/sim/motor.py)
+follow; the shell (processes/sim/shell.py) turns each tick's Frame into messages. The robot starts
+settled: resting on its wheels and castors at the start pose, at rest.
 """
 
 from __future__ import annotations
@@ -15,10 +16,11 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from zenav.common.geometry import yaw_from_quat
+from zenav.common.geometry import wrap_angle, yaw_from_quat
 from zenav.common.protocol.clock import DT_S
 from zenav.common.scenario.params import Scenario
-from zenav.processes.sim.mjcf import OBSTACLE_GROUP, build_model
+from zenav.processes.sim.mjcf import OBSTACLE_GROUP, build_model, wheel_inertia
+from zenav.processes.sim.motor import WheelDrives, mismatch_gains, speed_loop
 from zenav.processes.sim.noise import BiasedSensor, WheelOdometry, lidar_ranges, odom_variances, pose_noise
 
 
@@ -62,6 +64,8 @@ class Frame:
     new_contacts: list[str] = field(default_factory=list)
 
 
+SETTLE_SPEED = 1e-4  # [m/s, rad/s] every joint velocity below this: the robot is at rest
+SETTLE_MAX_TICKS = 600  # [ticks] 10 s: a robot not at rest by then starts as it is
 COLLISION_DEBOUNCE_TICKS = 30  # [ticks] 0.5 s apart from a geom before touching it again is a new event
 
 
@@ -77,8 +81,12 @@ class SimCore:
         self.substeps = max(1, round(DT_S / self.model.opt.timestep))
         self.drive = DiffDrive(scenario.robot)
         m = self.model
-        robot_bodies = [m.body(n).id for n in ("chassis", "wheel_left", "wheel_right")]
+        # one drive tuning for both wheels: the nominal wheel's (a radius error changes its inertia a little)
+        self.drives = WheelDrives(speed_loop(scenario.robot, wheel_inertia(m, "left")),
+                                  mismatch_gains(scenario.robot))
+        self._wheel_dofs = [m.joint("wheel_left").dofadr[0], m.joint("wheel_right").dofadr[0]]
         self._chassis = m.body("chassis").id
+        robot_bodies = np.flatnonzero(m.body_rootid == self._chassis)  # chassis, wheels, castors
         self._robot_geom = np.isin(m.geom_bodyid, robot_bodies).tolist()  # by geom id
         # the odometry's covariances (constant), 6x6 pose and twist as its messages carry them
         xy_var, yaw_var, v_var, w_var = odom_variances(scenario.noise, scenario.robot, DT_S)
@@ -100,7 +108,7 @@ class SimCore:
         self._ray_geom = np.zeros(lidar.beams, np.int32)
         self._ray_dist = np.zeros(lidar.beams, np.float64)
         self.cloud_dirs = self._lidar3d_dirs()  # (N, 3) unit rays in base_link, or None
-        mujoco.mj_forward(m, self.data)
+        self.settle_ticks = self._settle()
         noise = scenario.noise
         self.wheel_odometry = WheelOdometry(noise, scenario.robot, scenario.start_pose, self._encoders(), rng)
         self.gyro_model = BiasedSensor(noise.gyro_sigma_radps, noise.gyro_bias_radps,
@@ -113,6 +121,33 @@ class SimCore:
         self._last_touch: dict[str, int] = {}  # geom name -> last tick in contact
         self.collisions: list[tuple[int, str]] = []  # (tick, name of what was hit)
         self.tick = 0
+
+    def _settle(self) -> int:
+        """Rest the robot on the floor before tick 0: step with the drives holding the wheels still
+        until every velocity is below SETTLE_SPEED at the end of a tick, then put the chassis back
+        at the start x, y and yaw (keeping the height, roll and pitch it settled to) at rest.
+        Returns the ticks it took. Without it a run begins with the robot, built touching the
+        floor, sinking into its soft contacts and onto its castor springs."""
+        d = self.data
+        mujoco.mj_forward(self.model, d)
+        self.drives.command(0.0, 0.0)
+        ticks = 0
+        while ticks < SETTLE_MAX_TICKS:
+            self._advance()
+            ticks += 1
+            if np.abs(d.qvel).max() < SETTLE_SPEED:
+                break
+        x, y, yaw = self.scenario.start_pose
+        qw, qx, qy, qz = d.qpos[3:7]
+        half = wrap_angle(yaw - yaw_from_quat(qx, qy, qz, qw)) / 2
+        quat = np.zeros(4)
+        mujoco.mju_mulQuat(quat, np.array([math.cos(half), 0.0, 0.0, math.sin(half)]), d.qpos[3:7].copy())
+        d.qpos[:2] = x, y
+        d.qpos[3:7] = quat
+        d.qvel[:] = 0.0
+        d.time = 0.0
+        mujoco.mj_forward(self.model, d)
+        return ticks
 
     def _lidar3d_dirs(self) -> np.ndarray | None:
         l3 = self.scenario.sensors.lidar3d
@@ -201,11 +236,8 @@ class SimCore:
     def step(self, v_cmd: float, w_cmd: float) -> list[str]:
         """Advance one tick under the (limited) command; returns the names of newly hit geoms."""
         self.drive.limit(v_cmd, w_cmd, DT_S)
-        self.data.ctrl[:] = self.drive.wheel_speeds()
-        touching: set[str] = set()
-        for _ in range(self.substeps):
-            mujoco.mj_step(self.model, self.data)
-            touching |= self._touching()
+        self.drives.command(*self.drive.wheel_speeds())
+        touching = self._advance()
         self.tick += 1
         # debounce: a contact that flickers (bounces, grazes) within the window is the same touch
         new = sorted(n for n in touching
@@ -214,6 +246,18 @@ class SimCore:
         self.odom = self.wheel_odometry.update(self._encoders(), DT_S).copy()
         self.collisions.extend((self.tick, n) for n in new)
         return new
+
+    def _advance(self) -> set[str]:
+        """One tick of physics under the drives' speed references: each substep the motors get the
+        drives' torques from the wheels' speeds. Returns the names of the geoms touched
+        (_touching) in any substep."""
+        d, dt = self.data, self.model.opt.timestep
+        touching: set[str] = set()
+        for _ in range(self.substeps):
+            d.ctrl[:] = self.drives.torque(d.qvel[self._wheel_dofs], dt)
+            mujoco.mj_step(self.model, d)
+            touching |= self._touching()
+        return touching
 
     def _touching(self) -> set[str]:
         """Names of the geoms (anything but the floor) the robot touches now. Runs every substep:
@@ -233,9 +277,10 @@ class SimCore:
 
 
 # The watchdog brakes at this share of robot.max_linear_decel_mps2. Braking the wheels at the full
-# limit, the chassis pitches about the axle onto its front caster and the soft wheel contacts creep:
-# ground truth (base_link) then briefly decelerates faster than the wheels, so a share keeps the
-# robot's measured deceleration within the limit (tests/integration/test_watchdog.py).
+# limit, the speed loop's overshoot (processes/sim/motor.py) decelerates the robot at (1 + e^-2) of
+# the limit as the ramp ends, its speed dipping to -limit x tau / e; any share below 1 / (1 + e^-2)
+# = 0.88 keeps the measured deceleration within the limit (tests/integration/test_watchdog.py),
+# 0.6 with room for the chassis' pitch on its castor springs.
 WATCHDOG_DECEL_SHARE = 0.6
 WATCHDOG_LANDING_S = 0.1  # [s] the last ~0.1 m/s decay exponentially: an abrupt end rocks the robot backwards
 

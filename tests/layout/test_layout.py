@@ -76,5 +76,6 @@ def test_no_function_does_several_jobs():
 
 
 def test_code_cites_nothing_outside_the_repository():
-    cites = [str(p.relative_to(REPO)) for p in _code_files() if "DESIGN.md" in p.read_text()]
+    files = _code_files() + sorted((REPO / "models").rglob("*.xml")) + sorted((REPO / "models").rglob("*.toml"))
+    cites = [str(p.relative_to(REPO)) for p in files if any(c in p.read_text() for c in ("DESIGN.md", "shared/"))]
     assert cites == []

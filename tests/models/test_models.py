@@ -13,7 +13,7 @@ from zenav.processes.sim.mjcf import OBSTACLE_GROUP, ROBOT_GROUP, build_model
 from zenav.models import MODELS_DIR
 
 ROBOT_BODIES = ("chassis", "wheel_left", "wheel_right")
-ROBOT_GEOMS = ("chassis", "wheel_left", "wheel_right", "caster_front", "caster_rear")
+ROBOT_GEOMS = ("chassis", "wheel_left", "wheel_right", "caster_front", "caster_rear", "lidar")
 SENSORS = {"gyro": mujoco.mjtSensor.mjSENS_GYRO, "accel": mujoco.mjtSensor.mjSENS_ACCELEROMETER,
            "encoder_left": mujoco.mjtSensor.mjSENS_JOINTPOS, "encoder_right": mujoco.mjtSensor.mjSENS_JOINTPOS}
 SITES = ("imu", "lidar")
@@ -115,6 +115,27 @@ def test_every_scenario_world_has_the_names_code_expects(name):
     x, y, yaw = scenario.start_pose
     assert model.body_pos[chassis][:2] == pytest.approx([x, y])
     assert model.body_quat[chassis] == pytest.approx([math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)], abs=1e-12)
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_what_a_scenario_mounts_collides_with_obstacles_unseen_by_the_robots_rays(name):
+    scenario = load(name)
+    model, _ = build_model(scenario)
+    mounted = ["lidar"] + (["lidar3d", "mast"] if scenario.sensors.lidar3d is not None else []) \
+        + (["camera"] if scenario.sensors.camera is not None else [])
+    present = {model.geom(i).name for i in range(model.ngeom)}
+    assert not {"lidar3d", "mast", "camera"} - set(mounted) & present  # only what is fitted
+    for name in mounted:
+        g = model.geom(name).id
+        assert model.geom_bodyid[g] == model.body("chassis").id
+        assert model.geom_group[g] == ROBOT_GROUP and model.geom_contype[g] and model.geom_conaffinity[g]
+    if scenario.sensors.lidar3d is not None:
+        # the mast reaches from the chassis top to the head, the head is centred on the mount
+        mast, head = model.geom("mast").id, model.geom("lidar3d").id
+        z_mount = scenario.sensors.lidar3d.mount_xyz_m[2]
+        assert model.geom_pos[head][2] == pytest.approx(z_mount)
+        assert model.geom_pos[mast][2] - model.geom_size[mast][1] == pytest.approx(scenario.robot.height_m)
+        assert model.geom_pos[mast][2] + model.geom_size[mast][1] == pytest.approx(z_mount - model.geom_size[head][1])
 
 
 @pytest.mark.parametrize("name", SCENARIOS)

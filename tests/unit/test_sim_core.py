@@ -82,7 +82,9 @@ def test_standing_still_with_zero_noise_odometry_equals_ground_truth(default_zer
 
 
 def test_driving_straight_with_zero_noise_keeps_odometry_on_the_line(default_zero_noise):
-    core = SimCore(default_zero_noise, np.random.default_rng(0))
+    # matched drives: a gain mismatch (robot.motor_gain_mismatch) curves the robot, as it should
+    scenario = sc.load("default", overrides={**ZERO_NOISE, "robot.motor_gain_mismatch": 0.0})
+    core = SimCore(scenario, np.random.default_rng(0))
     y0 = default_zero_noise.start_pose[1]
     for _ in range(120):
         core.step(1.0, 0.0)

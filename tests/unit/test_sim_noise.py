@@ -16,8 +16,10 @@ from zenav.processes.sim.core import SimCore
 
 
 def core_with(noise: dict, scenario: str = "study", seed: int = 7) -> SimCore:
+    """The scenario's SimCore with these noise parameters and matched wheel drives (the drives' gain
+    mismatch is an actuator error, not the sensors' noise measured here)."""
     s = load(scenario, {"noise.profile": noise.pop("profile", "none"), "sensors.camera": None,
-                        **{f"noise.{k}": v for k, v in noise.items()}})
+                        "robot.motor_gain_mismatch": 0.0, **{f"noise.{k}": v for k, v in noise.items()}})
     return SimCore(s, np.random.default_rng(seed))
 
 

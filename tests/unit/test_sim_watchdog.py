@@ -3,6 +3,8 @@ when the commands stop while it cruises. The real-run check is tests/integration
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from zenav.common.protocol.clock import DT_S
@@ -41,10 +43,15 @@ def test_the_watchdog_brake_stays_within_the_decel_limit_and_does_not_roll_back(
     assert abs(v[-1]) < 1e-3
 
 
-def test_braking_the_wheels_at_the_full_limit_decelerates_the_chassis_harder_than_the_limit():
+def test_braking_the_wheels_at_the_full_limit_overshoots_the_limit_as_the_speed_loop_does():
     # why the watchdog keeps a margin: a ramp to zero at exactly the limit (what cmd (0, 0) through
-    # DiffDrive.limit gives) measures ~1.5x the limit on ground truth and then rolls backwards
+    # DiffDrive.limit gives) ends in the speed loop's overshoot (processes/sim/motor.py): its
+    # closed loop (1 + 2 tau s) / (1 + tau s)^2 answers the end of a deceleration a with a peak of
+    # (1 + e^-2) a, and its speed dips to -a tau / e before it comes back to rest
     robot = load("default").robot
+    a, tau = robot.max_linear_decel_mps2, robot.motor_time_constant_s
     v = brake_from_cruise(lambda core: (0.0, 0.0))
-    assert peak_decel(v) > 1.3 * robot.max_linear_decel_mps2
-    assert v.min() < -0.05
+    # 5 % for the 5-tick central difference, which flattens the peak, and the chassis' pitch
+    assert abs(peak_decel(v) / a - (1 + math.exp(-2))) < 0.05
+    # castor drag (~4 N on 53 kg) takes up to a quarter of the dip in the ~tau it lasts
+    assert -a * tau / math.e <= v.min() <= -0.75 * a * tau / math.e
