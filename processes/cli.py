@@ -17,6 +17,7 @@ USAGE = """usage: zenav COMMAND [flags]
   scenarios  list the built-in scenarios
   process    run one process of the pipeline: zenav process NAME --connect tcp/HOST:PORT
   compare    the study's comparison of the three estimators, as a report
+  sweep      many runs over scenarios, seeds, modes, grids and start/goal pairs, here or on Ray
   replay     feed a recording to the processes again and compare what they publish
   diff       two runs' summaries and per-topic divergence side by side
   bench      the benchmark: real-time factor, latencies, per-operation costs"""
@@ -26,6 +27,7 @@ COMMANDS = {"run": "zenav.processes.supervisor.shell:main",
             "scenarios": "zenav.processes.cli:scenarios_command",
             "process": "zenav.processes.cli:process_command",
             "compare": "zenav.processes.tools.compare:main",
+            "sweep": "zenav.processes.tools.sweep.cli:main",
             "replay": "zenav.processes.tools.replay:main",
             "diff": "zenav.processes.tools.replay:diff_main",
             "bench": "zenav.processes.tools.bench:main"}

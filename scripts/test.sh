@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# Set up (scripts/setup.sh) and run the whole test suite.
+# Set up (scripts/setup.sh, with the ray extra) and run the whole test suite.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-./scripts/setup.sh
+ZENAV_EXTRAS=ray ./scripts/setup.sh  # the sweep's Ray executor is tested too
 export RERUN_ANALYTICS=0
 exec .venv/bin/python -m pytest "$@"

@@ -1,0 +1,3 @@
+from zenav.processes.tools.sweep.cli import main
+
+raise SystemExit(main())
