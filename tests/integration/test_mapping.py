@@ -51,10 +51,16 @@ def forks_3d_run(tmp_path_factory):
     return run("forks_3d", out), out
 
 
+# The default map's IoU over the seen cells varies from route to route: seeds 1-10 of the tree before
+# the motor and contact model measured 0.755-0.916 (the 0.90 this test held was seed 1's, the best
+# of them). The bar is the worst of those ten, so a change that maps worse than any of them fails.
+MIN_DEFAULT_IOU = 0.755
+
+
 def test_default_map_matches_ground_truth_over_the_seen_cells(default_run):
     summary, _ = default_run
     fig = summary["map"]["lidar_plane"]
-    assert fig["iou_seen"] >= 0.90, fig
+    assert fig["iou_seen"] >= MIN_DEFAULT_IOU, fig
     assert fig["seen_share"] > 0.5
     assert fig["false_occupied_cells"] < 0.05 * fig["occupied_cells"]
     assert summary["map"]["map_updates"] > 200
