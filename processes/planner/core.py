@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from ompl import util as ou
 
 from zenav.common.footprint import GridFootprint, clearances_to_cells, distance_field
 from zenav.common.geometry import point_to_polyline_distance
@@ -24,7 +23,6 @@ from zenav.processes.planner.paths import END_RELAX_M, drivable
 
 COMMIT_TIME_S = 0.15  # [s] the plan reaches the controller 3 ticks late, and the robot reacts
 COMMIT_MARGIN_M = 0.1  # [m]
-_SEEDED = False  # OMPL's global seed can only be set before its first random number
 
 
 @dataclass
@@ -36,12 +34,7 @@ class PlanResult:
 
 
 class PlannerCore:
-    def __init__(self, params: PlannerParams, robot: RobotParams, seed: int):
-        global _SEEDED
-        ou.setLogLevel(ou.LogLevel.LOG_WARN)
-        if not _SEEDED:  # OMPL's sampler: the same seed gives the same plans (settable once)
-            ou.RNG.setSeed(max(1, seed))
-            _SEEDED = True
+    def __init__(self, params: PlannerParams, robot: RobotParams):
         self.params, self.robot = params, robot
         self.path: np.ndarray | None = None
         self.goal: tuple[float, float, float] | None = None

@@ -18,7 +18,8 @@ Motion models (`planner.motion_model`): se2 (turns on the spot: a polyline drive
 along each segment, checked pose by pose and turn by turn), reeds_shepp and dubins (OMPL's curves
 with `turning_radius_m`). Planners: rrtconnect (the default), rrtstar, bitstar, informedrrtstar
 (path length only), astar (the study's grid baseline, astar.py).
-Determinism: OMPL's RNG is seeded from the scenario seed, and a query stops after `check_budget`
+Determinism: OMPL's RNG is seeded from the scenario seed here, once, before the first query
+(seed_ompl; the core takes no seed), and a query stops after `check_budget`
 validity checks (rrtconnect: at its first solution), not after a time, so lockstep runs repeat.
 When to replan, and the stretch a moving robot keeps: core.py.
 """
@@ -28,6 +29,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from ompl import util as ou
 
 from zenav.common.drive_pose import DriveInputs
 from zenav.common.errors import MessageRejected
@@ -44,7 +46,8 @@ class Shell:
     def __init__(self, ctx):
         sc = ctx.scenario
         self.ctx = ctx
-        self.core = PlannerCore(sc.planner, sc.robot, sc.seed)
+        seed_ompl(sc.seed)
+        self.core = PlannerCore(sc.planner, sc.robot)
         self.drive = DriveInputs(sc, ctx.args.drive_with)
         self.estimate = self.drive.estimate
         self._sent: tuple = (None, [])  # the plan last sent and its PoseStamped list
@@ -101,6 +104,15 @@ class Shell:
         if path is not self._sent[0]:
             self._sent = (path, messages.path_poses(tick_to_ns(tick), path))
         return messages.path_message(tick_to_ns(tick), self._sent[1])
+
+
+def seed_ompl(seed: int) -> None:
+    """Set OMPL's process-global state once, at start-up: warnings and errors only in the log, and
+    the sampler seeded from the scenario seed (`seed`; OMPL takes no 0), so the same seed gives
+    the same plans. OMPL honours a seed set before its first random number; a later one is logged
+    as an error."""
+    ou.setLogLevel(ou.LogLevel.LOG_WARN)
+    ou.RNG.setSeed(max(1, seed))
 
 
 def main(argv=None) -> int:

@@ -14,13 +14,21 @@ from zenav.common.evaluation.metrics import OFF_PLAN_REASON
 from zenav.common.grid import LETHAL, UNKNOWN
 from zenav.common.scenario.params import PlannerParams
 from zenav.processes.planner.core import PlannerCore, plan_path
+from zenav.processes.planner.shell import seed_ompl
 
 from tests.unit.planner_maps import (GAP, GOAL, GRID, ROBOT, START, WALL_CLOSED, WALLS_WITH_GAP, check_plan,
                                      costmap, empty_grid, fill, footprint, params, wall_with_gap)
 
 
+@pytest.fixture(autouse=True)
+def _seeded_ompl():
+    """OMPL's sampler seeded before each test, as the planner's shell does at start-up (the core
+    takes no seed), so a test plans the same whatever ran before it in this process."""
+    seed_ompl(1)
+
+
 def core(**kw) -> PlannerCore:
-    return PlannerCore(params(**kw), ROBOT, seed=1)
+    return PlannerCore(params(**kw), ROBOT)
 
 
 # ---- plan_path -----------------------------------------------------------------------------------
@@ -56,7 +64,7 @@ def test_the_preferred_clearance_gives_way_to_the_minimum_in_a_narrow_gap():
 @pytest.mark.parametrize("planner", ["rrtconnect", "astar"])
 def test_plan_through_a_gap_keeps_the_footprint_clear_of_the_wall(planner):
     p = params(planner=planner)
-    fp = PlannerCore(p, ROBOT, seed=1).footprint(costmap(WALLS_WITH_GAP), GRID)
+    fp = PlannerCore(p, ROBOT).footprint(costmap(WALLS_WITH_GAP), GRID)
     path, info = plan_path(fp, START, GOAL, p)
     assert path is not None, info
     check_plan(path, WALLS_WITH_GAP, p)
@@ -86,7 +94,7 @@ def test_no_plan_exists_through_a_closed_wall():
 # ---- PlannerCore ---------------------------------------------------------------------------------
 def test_no_path_is_a_status_and_the_old_plan_is_kept_until_a_new_one_exists():
     cost, grid = empty_grid()
-    core = PlannerCore(PlannerParams(check_budget=5000), ROBOT, seed=1)
+    core = PlannerCore(PlannerParams(check_budget=5000), ROBOT)
     start, goal = (1.5, 3.0, 0.0), (6.5, 3.0, 0.0)
     first = core.update(cost, grid, start, goal)
     assert first.status == "replanned" and first.reason == "no plan"
@@ -102,7 +110,7 @@ def test_no_path_is_a_status_and_the_old_plan_is_kept_until_a_new_one_exists():
 
 def test_a_plan_that_becomes_blocked_is_replaced_by_one_around_the_obstacle():
     cost, grid = empty_grid()
-    core = PlannerCore(PlannerParams(), ROBOT, seed=1)
+    core = PlannerCore(PlannerParams(), ROBOT)
     start, goal = (1.5, 3.0, 0.0), (6.5, 3.0, 0.0)
     old = core.update(cost, grid, start, goal).path
     # a pallet on the old plan's middle
@@ -116,7 +124,7 @@ def test_a_plan_that_becomes_blocked_is_replaced_by_one_around_the_obstacle():
 
 def test_the_plan_check_needs_no_distance_field_until_the_plan_is_blocked():
     cost, grid = empty_grid()
-    core = PlannerCore(PlannerParams(), ROBOT, seed=1)
+    core = PlannerCore(PlannerParams(), ROBOT)
     start, goal = (1.5, 3.0, 0.0), (6.5, 3.0, 0.0)
     old = core.update(cost, grid, start, goal).path
     fields = core.fields
@@ -141,7 +149,7 @@ def test_the_plan_check_needs_no_distance_field_until_the_plan_is_blocked():
 
 def test_leaving_the_plan_or_a_new_goal_triggers_a_replan():
     cost, grid = empty_grid()
-    core = PlannerCore(PlannerParams(), ROBOT, seed=1)
+    core = PlannerCore(PlannerParams(), ROBOT)
     core.update(cost, grid, (1.5, 3.0, 0.0), (6.5, 3.0, 0.0))
     off = core.update(cost, grid, (1.5, 3.0 + core.params.replan_off_plan_m + 0.6, 0.0), (6.5, 3.0, 0.0))
     # the summary counts replans off the plan by this reason (common/evaluation/metrics.py)
@@ -153,7 +161,7 @@ def test_leaving_the_plan_or_a_new_goal_triggers_a_replan():
 
 def test_a_moving_robot_keeps_the_stretch_it_cannot_stop_before():
     cost, grid = empty_grid()
-    core = PlannerCore(PlannerParams(), ROBOT, seed=1)
+    core = PlannerCore(PlannerParams(), ROBOT)
     start, goal = (1.5, 3.0, 0.0), (6.5, 3.0, 0.0)
     old = core.update(cost, grid, start, goal).path
     fill(cost, grid, 4.7, 5.3, 2.7, 3.3)  # blocks the straight plan 3 m ahead
@@ -164,7 +172,7 @@ def test_a_moving_robot_keeps_the_stretch_it_cannot_stop_before():
     reach = 0.8**2 / ROBOT.max_linear_decel_mps2 + 0.8 * 0.15 + 0.1
     kept = result.path[: int(reach / 0.1)]
     assert np.allclose(kept[:, :3], old[i:i + len(kept), :3])  # the same poses the robot is on
-    standing = PlannerCore(PlannerParams(), ROBOT, seed=1)
+    standing = PlannerCore(PlannerParams(), ROBOT)
     standing.path, standing.goal = old, goal
     assert np.allclose(standing.update(cost, grid, pose, goal, v=0.0).path[0, :2], pose[:2], atol=0.06)
 

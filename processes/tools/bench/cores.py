@@ -197,11 +197,13 @@ def ompl_solve_ms(n: int = 20) -> dict:
     """The planner's solve from start to goal of `default` on the inflated ground-truth costmap,
     n plans on one footprint (its distance field timed once, footprint_ms)."""
     from zenav.processes.planner import core as pl
+    from zenav.processes.planner.shell import seed_ompl
 
     sc, grid, _, costmap = _ground_truth_costmap()
     cost = costmap()
     start, goal = sc.start_pose, sc.goal_poses[0]
-    core = pl.PlannerCore(sc.planner, sc.robot, sc.seed)
+    seed_ompl(sc.seed)  # as the planner process does at start-up
+    core = pl.PlannerCore(sc.planner, sc.robot)
     t0 = cpu_clock()
     fp = core.footprint(cost, grid)
     footprint_ms = 1e3 * (cpu_clock() - t0)
