@@ -1,4 +1,4 @@
-"""A run's summary: read its recordings back once, compute the figures, write summary.json and TUM files.
+"""A run's summary: read its recordings back once, compute the figures (summary.json's dict), write TUM files.
 
 The run is read through zenav.common.evaluation.series (every process instance, restarted ones
 included; the maps streamed one at a time); everything after that is arrays into the figure functions of metrics, nees, mapquality
@@ -29,7 +29,8 @@ ENDING_EVENTS = ("arrived", "collision", "timeout")
 
 def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: float, rerun,
               namespace: str = DEFAULT_NAMESPACE) -> dict:
-    """Score the run recorded in `out` and write out/summary.json (returned) and out/trajectories/*.tum.
+    """Score the run recorded in `out`: the summary (returned, for the supervisor to complete and
+    write as out/summary.json), and out/trajectories/*.tum written.
 
     rerun: the run's RerunSink (or NullRerun) for the error series.
     """
@@ -63,7 +64,6 @@ def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: f
     # the map is scored against the whole ground truth, also what the sim stepped after the end
     summary["map"] = map_figures(scenario, series.maps(out, namespace), gt_ticks_all, gt_all[:, :2])
     summary["versions"] = library_versions()
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 
 

@@ -76,8 +76,9 @@ def exit_code(summary: dict) -> int:
     return 0 if summary["reached_goal"] and summary["collisions"] == 0 else 1
 
 
-def from_monitor(summary: dict, monitor, scenario, wall: float, out: Path) -> dict:
-    """--no-record: no MCAPs to read back, so time, events and arrival come from what the supervisor heard."""
+def from_monitor(summary: dict, monitor, scenario, wall: float) -> dict:
+    """--no-record: no MCAPs to read back, so time, events and arrival come from what the supervisor
+    heard (`summary` updated in place and returned)."""
     with monitor.lock:
         events, gt = list(monitor.events), monitor.gt
     sim_time = gt[0] / 1e9 if gt else 0.0
@@ -89,7 +90,6 @@ def from_monitor(summary: dict, monitor, scenario, wall: float, out: Path) -> di
                    collided_with=sorted({e.get("body", "?") for e in collisions}),
                    reached_goal=bool(arrived and gt is not None and
                                      np.hypot(gt[1][0] - gx, gt[1][1] - gy) <= scenario.goal_reached_m))
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 
 

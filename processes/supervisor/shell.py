@@ -173,9 +173,9 @@ class Supervisor:
             summary = summarize(self.out, self.scenario, self.args.drive_with, outcome, wall, self.rerun,
                                 self.args.namespace)
             summary["recovered_recordings"] = recovered
-            (self.out / "summary.json").write_text(json.dumps(summary, indent=2))
             if self.args.no_record and self.monitor is not None:
-                summary = from_monitor(summary, self.monitor, self.scenario, wall, self.out)
+                summary = from_monitor(summary, self.monitor, self.scenario, wall)
+            (self.out / "summary.json").write_text(json.dumps(summary, indent=2))  # once, complete
         finally:
             self.rerun.close()
             self.bus.close()

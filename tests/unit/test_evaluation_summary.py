@@ -80,7 +80,7 @@ def test_the_nees_covers_every_estimator_instance(restarted_run):
     assert ekf["nees_samples"] == 60
     assert ekf["nees_mean"] == pytest.approx(2.5)
     assert ekf["max_pos_err_m"] == pytest.approx(0.2)
-    assert json.loads((out / "summary.json").read_text())["estimation"]["ekf"]["nees_samples"] == 60
+    assert not (out / "summary.json").exists()  # the supervisor writes it, once, when it is complete
 
 
 @pytest.mark.parametrize("module", ["summary", "series", "mapquality", "navigation", "nees", "metrics"])
