@@ -40,6 +40,16 @@ def compose(a: tuple[float, float, float], b: tuple[float, float, float]) -> tup
     return (a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], float(wrap_angle(a[2] + b[2])))
 
 
+def lidar_pose(base: tuple[float, float, float], mount_xyz: tuple[float, float, float]):
+    """world_from_lidar (x [m], y [m], yaw [rad]) = world_from_base composed with base_from_lidar,
+    the LiDAR mounted at mount_xyz [m] in the base frame, facing forward (its height is not planar).
+    Written out rather than through compose: the yaw is passed through unwrapped, and the sums in
+    this order are what the recordings hold."""
+    x, y, yaw = base
+    mx, my, _ = mount_xyz
+    return (x + mx * math.cos(yaw) - my * math.sin(yaw), y + mx * math.sin(yaw) + my * math.cos(yaw), yaw)
+
+
 def invert(a: tuple[float, float, float]) -> tuple[float, float, float]:
     """SE2 inverse: compose(invert(a), a) is the identity."""
     c, s = math.cos(a[2]), math.sin(a[2])

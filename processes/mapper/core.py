@@ -6,8 +6,6 @@ numpy and scipy only: the shell (shell.py) feeds it decoded scans and publishes 
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from zenav.common.geometry import compose, invert
@@ -184,10 +182,3 @@ def height_band(scenario) -> tuple[float, float] | None:
     if scenario.sensors.lidar3d is None:
         return None
     return scenario.mapper.floor_clearance_m, scenario.robot.height_m + scenario.mapper.top_margin_m
-
-
-def lidar_pose(base: tuple[float, float, float], mount_xyz: tuple[float, float, float]):
-    """world_from_lidar = world_from_base composed with base_from_lidar (a forward-mounted LiDAR)."""
-    x, y, yaw = base
-    mx, my, _ = mount_xyz
-    return (x + mx * math.cos(yaw) - my * math.sin(yaw), y + mx * math.sin(yaw) + my * math.cos(yaw), yaw)

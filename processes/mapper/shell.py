@@ -21,12 +21,12 @@ from __future__ import annotations
 import numpy as np
 
 from zenav.common.errors import MessageRejected
-from zenav.common.geometry import transform_points
+from zenav.common.geometry import lidar_pose, transform_points
 from zenav.common.grid import GridSpec
 from zenav.common.protocol import messages
 from zenav.common.protocol.clock import tick_to_ns
 from zenav.common.protocol.topics import MAP_IMAGE_EVERY_TICKS, drive_estimate
-from zenav.processes.mapper.core import MapperCore, height_band, lidar_pose
+from zenav.processes.mapper.core import MapperCore, height_band
 
 
 def grid_image(values: np.ndarray) -> np.ndarray:

@@ -14,7 +14,6 @@ the newest cmd_vel; a stale one (> robot.cmd_timeout_s) makes the watchdog brake
 
 from __future__ import annotations
 
-import math
 import sys
 import threading
 import time
@@ -24,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from zenav.common.errors import CodecError, MessageRejected
+from zenav.common.geometry import lidar_pose
 from zenav.common.protocol import messages
 from zenav.common.protocol.clock import DT_S, tick_to_ns
 from zenav.common.protocol.codec import TYPES, decode
@@ -61,8 +61,9 @@ def _log_tick(rerun, core: SimCore, frame: Frame) -> None:
         hit = np.isfinite(frame.scan)
         a = core.scan_angles[hit] + yaw
         r = frame.scan[hit]
-        mx, my, mz = core.scenario.sensors.lidar2d.mount_xyz_m
-        ox, oy = x + mx * math.cos(yaw) - my * math.sin(yaw), y + mx * math.sin(yaw) + my * math.cos(yaw)
+        mount = core.scenario.sensors.lidar2d.mount_xyz_m
+        ox, oy, _ = lidar_pose((x, y, yaw), mount)
+        mz = mount[2]
         pts = np.column_stack((ox + r * np.cos(a), oy + r * np.sin(a), np.full(len(r), mz)))
         rerun.points("world/scan", pts, radii=0.03, colors=[255, 40, 40])
 

@@ -1,4 +1,4 @@
-"""common/geometry.py: angle wrapping, yaw <-> quaternion, distance to a polyline."""
+"""common/geometry.py: angle wrapping, yaw <-> quaternion, the LiDAR's pose, distance to a polyline."""
 
 import math
 
@@ -6,6 +6,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from zenav.common.geometry import (
+    compose,
+    lidar_pose,
     point_to_polyline_distance,
     quat_from_yaw,
     transform_points,
@@ -86,3 +88,17 @@ def test_point_to_polyline_distance_is_zero_on_the_polyline():
     poly = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]])
     d = point_to_polyline_distance(np.array([[1.0, 0.0], [2.0, 1.5], [2.0, 2.0], [1.0, 1.0]]), poly)
     assert np.allclose(d, [0.0, 0.0, 0.0, 1.0], atol=1e-15)
+
+
+def test_lidar_pose_composes_the_mount_offset_in_the_base_frame():
+    x, y, yaw = lidar_pose((1.0, 2.0, math.pi / 2), (0.3, 0.1, 0.2))
+    assert np.allclose((x, y, yaw), (0.9, 2.3, math.pi / 2), atol=1e-12)
+
+
+def test_lidar_pose_agrees_with_compose_and_passes_the_yaw_through():
+    rng = np.random.default_rng(3)
+    for base in rng.uniform((-5, -5, -7), (5, 5, 7), (20, 3)):
+        mount = tuple(rng.uniform(-0.5, 0.5, 3))
+        pose = lidar_pose(tuple(base), mount)
+        assert np.allclose(pose[:2], compose(tuple(base), (mount[0], mount[1], 0.0))[:2], atol=1e-12)
+        assert pose[2] == base[2]

@@ -67,7 +67,7 @@ def synthetic_scan(beams: int, fov_deg: float, range_max_m: float, rng) -> tuple
 def default_scans(n_scans: int = 10):
     """(world_from_lidar, angles, ranges) of real SimCore scans on `default` (driving a curve)."""
     from zenav.common.scenario.load import load
-    from zenav.processes.mapper.core import lidar_pose
+    from zenav.common.geometry import lidar_pose
     from zenav.processes.sim.core import SimCore
 
     sc = load("default")
