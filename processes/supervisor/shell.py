@@ -22,6 +22,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from zenav.common.errors import ZenavError
@@ -38,6 +39,7 @@ from zenav.common.runtime.flags import add_common_flags, scenario_from_flags
 from zenav.common.runtime.logs import RateLimitedLog, setup_logging
 from zenav.common.runtime.signals import on_stop_signals
 from zenav.common.runtime.spawn import free_port, process_command, start, stop_all
+from zenav.common.scenario.params import Scenario
 from zenav.processes.supervisor.monitor import (READY_TIMEOUT_S, STOP_GRACE_S, Monitor, died_at_start,
                                                 print_progress, wait_gone, watch)
 from zenav.processes.supervisor.restart import Restarts, goal_resender
@@ -69,11 +71,11 @@ def main(argv=None) -> int:
     args = run_parser().parse_args(argv)
     log = setup_logging(SUPERVISOR)
     try:
-        setup = _resolve(args)
+        setup = RunSetup.resolve(args)
     except (ZenavError, OSError) as exc:
         print(f"zenav run: {exc}", file=sys.stderr)
         return 2
-    sup = Supervisor(args, log, *setup)
+    sup = Supervisor(args, log, setup)
     outcome = "error"
     try:
         if not sup.start():
@@ -86,30 +88,43 @@ def main(argv=None) -> int:
     return exit_code(summary)
 
 
-def _resolve(args) -> tuple:
-    """The scenario, the processes here and elsewhere, the run folder, the endpoints, the bus."""
-    scenario = scenario_from_flags(args)
-    local, remote = split_processes(args.processes)
-    name = run_id(scenario, args.drive_with)
-    out = (args.out or Path("recordings") / name).resolve()
-    prepare_folder(out, scenario)
-    listen = args.listen or [f"tcp/127.0.0.1:{free_port()}"]
-    bus = Bus.open(connect=args.connect, listen=listen, namespace=args.namespace)
-    return scenario, local, remote, out, listen, bus, f"{name}-{os.getpid()}"
+@dataclass(frozen=True)
+class RunSetup:
+    """What a run is set up with from its flags, before anything starts."""
+
+    scenario: Scenario
+    local: list[str]  # the processes started here
+    remote: list[str]  # those that join from elsewhere
+    out: Path  # the run folder, prepared
+    listen: list[str]  # the endpoints the supervisor listens on
+    bus: Bus
+    rid: str  # the recording id every process of the run shares
+
+    @classmethod
+    def resolve(cls, args) -> RunSetup:
+        """From the flags; ZenavError or OSError on a start-up problem."""
+        scenario = scenario_from_flags(args)
+        local, remote = split_processes(args.processes)
+        name = run_id(scenario, args.drive_with)
+        out = (args.out or Path("recordings") / name).resolve()
+        prepare_folder(out, scenario)
+        listen = args.listen or [f"tcp/127.0.0.1:{free_port()}"]
+        bus = Bus.open(connect=args.connect, listen=listen, namespace=args.namespace)
+        return cls(scenario, local, remote, out, listen, bus, f"{name}-{os.getpid()}")
 
 
 class Supervisor:
     """One run: its bus and recording, the processes started here and what the monitor hears."""
 
-    def __init__(self, args, log, scenario, local: list[str], remote: list[str], out: Path,
-                 listen: list[str], bus: Bus, rid: str):
-        self.args, self.log, self.scenario, self.local, self.remote = args, log, scenario, local, remote
-        self.out, self.listen, self.bus, self.rid = out, listen, bus, rid
-        self.connect = connect_endpoint(listen[0])
-        mark_running(out, scenario)
-        self.mcap = NullMcap() if args.no_record else McapSink(out / "supervisor.mcap")
+    def __init__(self, args, log, setup: RunSetup):
+        self.args, self.log = args, log
+        self.scenario, self.local, self.remote = setup.scenario, setup.local, setup.remote
+        self.out, self.listen, self.bus, self.rid = setup.out, setup.listen, setup.bus, setup.rid
+        self.connect = connect_endpoint(self.listen[0])
+        mark_running(self.out, self.scenario)
+        self.mcap = NullMcap() if args.no_record else McapSink(self.out / "supervisor.mcap")
         self.rerun = (NullRerun() if args.no_record else
-                      RerunSink(out / "supervisor.rrd", rid, blueprint=blueprint()))
+                      RerunSink(self.out / "supervisor.rrd", self.rid, blueprint=blueprint()))
         self.monitor: Monitor | None = None
         self.stop, self.interrupted = threading.Event(), threading.Event()
         self.procs: dict[str, subprocess.Popen] = {}
