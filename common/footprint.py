@@ -108,14 +108,6 @@ class GridFootprint:
                 best = d
         return best - self.radius
 
-    def clearance_any_heading(self, x: float, y: float) -> float:
-        """[m] from the circumscribed circle to the nearest lethal cell (a turn on the spot is safe)."""
-        col = int((x - self._ox) * self._inv)
-        row = int((y - self._oy) * self._inv)
-        if not (0 <= col < self._w and 0 <= row < self._h):
-            return -1.0
-        return self._rows[row][col] - (abs(self.centres[-1]) + self.radius)
-
     def clearances(self, poses: np.ndarray) -> np.ndarray:
         """(N,) clearance [m] of (N, 3) poses (vectorised `clearance`)."""
         poses = np.atleast_2d(poses)

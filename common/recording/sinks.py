@@ -92,9 +92,6 @@ class RerunSink:
                                                rr.TimeColumn("sim_time", duration=ticks / CLOCK_HZ)],
                               columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)))
 
-    def series_names(self, entity: str, names: list[str]) -> None:
-        self.log(entity, rr.SeriesLines(names=names), static=True)
-
     def points(self, entity: str, xyz, radii=0.03, colors=None, labels=None) -> None:
         self.log(entity, rr.Points3D(xyz, radii=radii, colors=colors, labels=labels))
 

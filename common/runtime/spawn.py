@@ -69,9 +69,10 @@ def start(cmd: list[str], logf, nice: int = 0) -> subprocess.Popen:
 
 
 def stop_all(procs: dict[str, subprocess.Popen], grace_s: float,
-             on_kill: Callable[[str], None] = lambda name: None) -> None:
+             on_kill: Callable[[str], None] | None = None) -> None:
     """SIGINT to every child still running (each finishes its MCAP and Rerun footer), then up to
-    grace_s [s] for all of them together; one still running then is killed, after on_kill(name)."""
+    grace_s [s] for all of them together; one still running then is killed, after on_kill(name)
+    when given."""
     for p in procs.values():
         if p.poll() is None:
             p.send_signal(signal.SIGINT)
@@ -80,6 +81,7 @@ def stop_all(procs: dict[str, subprocess.Popen], grace_s: float,
         try:
             p.wait(max(0.1, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
-            on_kill(name)
+            if on_kill is not None:
+                on_kill(name)
             p.kill()
             p.wait()

@@ -26,7 +26,7 @@ class Shell:
         self.fresh = True
         self.handled = -1  # the last tick stepped
 
-    def _input(self, inputs: dict, name: str, tick: int, convert):
+    def _input(self, inputs: dict, name: str, convert):
         """A message of this tick converted, or None (absent, repeated, unusable: counted, logged)."""
         msg = inputs.get(name)
         if msg is None:
@@ -44,9 +44,9 @@ class Shell:
 
     def on_tick(self, tick: int, inputs: dict):
         ns = tick_to_ns(tick)
-        odom = self._input(inputs, "odom", tick, messages.odometry_state)
-        gyro = self._input(inputs, "imu", tick, messages.imu_gyro_z)
-        cmd = self._input(inputs, "cmd_vel", tick, messages.twist_vw)
+        odom = self._input(inputs, "odom", messages.odometry_state)
+        gyro = self._input(inputs, "imu", messages.imu_gyro_z)
+        cmd = self._input(inputs, "cmd_vel", messages.twist_vw)
         if self.fresh and tick > 0 and odom is not None:
             # restarted mid-run: the start pose is stale; the latest odometry is the best we have
             self.core = EstimatorCore(self.ctx.scenario.ekf, tuple(odom[:3]))

@@ -17,10 +17,10 @@ END_MIN_CLEARANCE_M = 0.02  # [m] what "collision-free" keeps near the ends
 END_SLACK_M = 0.02  # [m] near an end closer than that, states may be this much closer than the end
 
 
-def tangent_yaws(xy: np.ndarray, start_yaw: float, goal_yaw: float) -> np.ndarray:
+def tangent_yaws(xy: np.ndarray, goal_yaw: float) -> np.ndarray:
     """Heading along an (N, 2) polyline: each point's yaw is that of the segment leaving it, the
-    last point's that of the segment into it; a one-point path takes goal_yaw (start_yaw is the
-    robot's heading before the path, turned away from on the spot, so it sets no point's yaw)."""
+    last point's that of the segment into it; a one-point path takes goal_yaw. (The robot's heading
+    before the path sets no point's yaw: it turns away from it on the spot.)"""
     seg = np.diff(xy, axis=0)
     if not len(seg):
         return np.array([goal_yaw])
@@ -95,7 +95,7 @@ def drivable(fp: GridFootprint, xy: np.ndarray, start, goal, params: PlannerPara
     if params.simplify:
         xy = shortcut(fp, xy, start, goal, need, params.waypoint_spacing_m)
     xy = resample(xy, params.waypoint_spacing_m)
-    yaw = tangent_yaws(xy, start[2], goal[2])
+    yaw = tangent_yaws(xy, goal[2])
     poses = np.column_stack((xy, yaw))
     # the turns on the spot: at the start, at every corner, at the goal
     turns = [turn_poses(xy[0, 0], xy[0, 1], start[2], yaw[0])]

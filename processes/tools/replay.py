@@ -119,7 +119,7 @@ def main(argv=None) -> int:
                                    "extra": r.extra, "first": r.first.line() if r.first else None}
                          for r in reports}}
     (out / "replay.json").write_text(json.dumps(result, indent=2))
-    _print_reports(reports, args.tolerance)
+    _print_reports(reports)
     waits = sorted(player.tick_wall_s) or [0.0]
     print(f"replayed ticks 0..{player.last_tick} in {wall:.1f} s wall; per tick median "
           f"{1e3 * waits[len(waits) // 2]:.1f} ms, max {1e3 * waits[-1]:.0f} ms; {player.resends} re-sends")
@@ -145,7 +145,7 @@ def _recorded_drive_with(run: Path) -> str:
     return _recorded_summary(run).get("drive_with", DEFAULT_DRIVE)
 
 
-def _print_reports(reports: list[TopicReport], tolerance: float) -> None:
+def _print_reports(reports: list[TopicReport]) -> None:
     print(f"{'topic':<26} {'compared':>8} {'identical':>9} {'within tol':>10} {'missing':>7} {'extra':>6}")
     for r in reports:
         print(f"{r.topic:<26} {r.compared:8d} {r.identical:9d} {r.within_tolerance:10d} "

@@ -27,7 +27,7 @@ def straight_plan(x0=0.0, x1=4.0, y=0.0, clearance=1.0) -> np.ndarray:
 
 def plan_through(points, goal_yaw: float, spacing_m: float = 0.1, clearance_m: float = 2.0) -> np.ndarray:
     xy = resample(np.asarray(points, dtype=float), spacing_m)
-    yaw = tangent_yaws(xy, 0.0, goal_yaw)
+    yaw = tangent_yaws(xy, goal_yaw)
     yaw[-1] = goal_yaw
     return np.column_stack((xy, yaw, np.full(len(xy), clearance_m)))
 

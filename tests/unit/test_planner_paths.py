@@ -24,6 +24,6 @@ def test_resample_spaces_points_evenly_and_keeps_every_vertex():
 
 def test_tangent_yaws_point_along_each_segment_and_hold_the_last():
     xy = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 2.0]])
-    yaw = tangent_yaws(xy, 0.3, 2.0)
+    yaw = tangent_yaws(xy, 2.0)
     assert yaw == pytest.approx([0.0, math.pi / 2, 3 * math.pi / 4, 3 * math.pi / 4])
-    assert tangent_yaws(xy[:1], 0.3, 2.0) == pytest.approx([2.0])
+    assert tangent_yaws(xy[:1], 2.0) == pytest.approx([2.0])

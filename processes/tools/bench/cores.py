@@ -55,7 +55,7 @@ def controller_step_us(n: int = 2000) -> dict:
     return {"p50": d["p50"], "p99": d["p99"]}
 
 
-def synthetic_scan(beams: int, fov_deg: float, range_max_m: float, rng) -> tuple[np.ndarray, np.ndarray]:
+def synthetic_scan(beams: int, fov_deg: float, rng) -> tuple[np.ndarray, np.ndarray]:
     """(angles [rad], ranges [m]) of `beams` beams over fov_deg, 15 % of them without a return."""
     half = math.radians(fov_deg) / 2
     angles = np.linspace(-half, half, beams)
@@ -225,7 +225,7 @@ def _tick_messages() -> dict:
 
     sc = load("default")
     lidar = sc.sensors.lidar2d
-    angles, ranges = synthetic_scan(lidar.beams, lidar.fov_deg, lidar.range_max_m, np.random.default_rng(2))
+    angles, ranges = synthetic_scan(lidar.beams, lidar.fov_deg, np.random.default_rng(2))
     grid = GridSpec.covering(sc.world.size_m, sc.mapper.resolution_m)
     ns = tick_to_ns(123)
     return {
