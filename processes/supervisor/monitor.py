@@ -2,14 +2,15 @@
 readiness tokens), and the loop that waits for the end of the run.
 
 The bus's callbacks feed a `Monitor` from their own threads; `watch` runs on the main thread until
-an end event (arrived, collision, timeout), a crash the run cannot survive, or the stop event.
+an end event (arrived, collision, timeout), a crash the run cannot survive, or the stop event. The
+wall clock comes from the caller (the shell passes time.monotonic), and the progress line is only
+made here: the shell prints it.
 """
 
 from __future__ import annotations
 
-import sys
 import threading
-import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -96,9 +97,12 @@ class Monitor:
             return names & self.ready
 
 
-def watch(monitor: Monitor, restarts, stop: threading.Event, log, progress=None) -> str:
+def watch(monitor: Monitor, restarts, stop: threading.Event, log, clock: Callable[[], float],
+          progress=None) -> str:
     """Until an end event: crashed processes restarted (`restarts`, see restart.py), a progress line
-    now and then (`progress(now)`, or none), vanished tokens logged. Returns the run's outcome."""
+    now and then (`progress(gt, now)`, or none), vanished tokens logged. Returns the run's outcome.
+
+    clock: the wall clock [s] (monotonic) that restarts are timed and progress lines spaced by."""
     last_print = 0.0
     while not stop.is_set():
         kind = monitor.end_kind()
@@ -106,27 +110,27 @@ def watch(monitor: Monitor, restarts, stop: threading.Event, log, progress=None)
             return kind
         for name in monitor.newly_vanished():
             log.warning("%s vanished (its liveliness token is gone)", name)
-        now = time.monotonic()
+        now = clock()
         outcome = restarts.check_exits(now)
         if outcome is not None:
             return outcome
         restarts.respawn_due(now)
         restarts.rejoin(monitor.ready_among(restarts.awaiting_ready))
-        now = time.monotonic()
+        now = clock()
         if progress is not None and now - last_print > PROGRESS_EVERY_S and monitor.gt is not None:
             last_print = now
             progress(monitor.gt, now)
     return "interrupted"
 
 
-def print_progress(gt: tuple[int, np.ndarray], goal_xy: tuple[float, float], now: float,
-                   wall0: float) -> None:
-    """One progress line, over the last: sim time, position, distance to the last goal, speed-up."""
+def progress_line(gt: tuple[int, np.ndarray], goal_xy: tuple[float, float], now: float, wall0: float) -> str:
+    """The progress line, printed over the last: sim time, position, distance to the last goal,
+    speed-up (now and wall0 [s] on the wall clock)."""
     ns, s = gt
     t = ns / 1e9
     gx, gy = goal_xy
-    print(f"\r  t={t:6.1f} s  pos=({s[0]:5.2f}, {s[1]:5.2f})  to goal {np.hypot(gx - s[0], gy - s[1]):5.2f} m"
-          f"  {t / (now - wall0):5.1f}x real time", end="", file=sys.stderr, flush=True)
+    return (f"\r  t={t:6.1f} s  pos=({s[0]:5.2f}, {s[1]:5.2f})  to goal {np.hypot(gx - s[0], gy - s[1]):5.2f} m"
+            f"  {t / (now - wall0):5.1f}x real time")
 
 
 def died_at_start(procs, log) -> bool:
@@ -135,15 +139,3 @@ def died_at_start(procs, log) -> bool:
     if dead:
         log.error("%s exited during start-up (see its .log in the run folder)", ", ".join(dead))
     return bool(dead)
-
-
-def wait_gone(monitor: Monitor, names: list[str], log) -> None:
-    """Up to STOP_GRACE_S for the processes started elsewhere to leave the bus."""
-    deadline = time.monotonic() + STOP_GRACE_S
-    while time.monotonic() < deadline:
-        with monitor.lock:
-            left = set(names) & monitor.alive
-        if not left:
-            return
-        time.sleep(0.05)
-    log.warning("%s did not leave the bus within %.0f s", ", ".join(sorted(left)), STOP_GRACE_S)

@@ -34,9 +34,9 @@ def split_processes(names: str) -> tuple[list[str], list[str]]:
     return local, [n for n in PROCESSES if n not in local]
 
 
-def run_id(scenario, drive_with: str) -> str:
-    """<start time>-<scenario>-s<seed>-<estimate driven by>: the default run folder's name."""
-    return f"{datetime.now().strftime('%Y%m%d-%H%M%S')}-{scenario.name}-s{scenario.seed}-{drive_with}"
+def run_id(scenario, drive_with: str, now: datetime) -> str:
+    """<start time `now`>-<scenario>-s<seed>-<estimate driven by>: the default run folder's name."""
+    return f"{now.strftime('%Y%m%d-%H%M%S')}-{scenario.name}-s{scenario.seed}-{drive_with}"
 
 
 def prepare_folder(out: Path, scenario) -> None:
@@ -93,8 +93,9 @@ def from_monitor(summary: dict, monitor, scenario, wall: float) -> dict:
     return summary
 
 
-def print_summary(summary: dict, out: Path) -> None:
-    """The run's figures on stdout: outcome, estimation errors per estimator, path quality."""
+def summary_lines(summary: dict, out: Path) -> list[str]:
+    """The run's figures as the supervisor prints them: outcome, estimation errors per estimator,
+    path quality."""
     lines = [f"run folder: {out}",
              (f"outcome: {summary['outcome']}   reached goal: {summary['reached_goal']}   "
               f"collisions: {summary['collisions']}   sim {summary['sim_time_s']:.1f} s in "
@@ -105,7 +106,7 @@ def print_summary(summary: dict, out: Path) -> None:
                      f"{summary['end_to_goal_m']:.3f} m from the goal")
     lines += _estimation_lines(summary)
     lines += _path_lines(summary["path"])
-    print("\n".join(lines))
+    return lines
 
 
 def _estimation_lines(summary: dict) -> list[str]:

@@ -23,6 +23,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
+from datetime import datetime
 from pathlib import Path
 
 from zenav.common.errors import ZenavError
@@ -41,11 +42,11 @@ from zenav.common.runtime.signals import on_stop_signals
 from zenav.common.runtime.spawn import free_port, process_command, start, stop_all
 from zenav.common.scenario.params import Scenario
 from zenav.processes.supervisor.monitor import (READY_TIMEOUT_S, STOP_GRACE_S, Monitor, died_at_start,
-                                                print_progress, wait_gone, watch)
+                                                progress_line, watch)
 from zenav.processes.supervisor.restart import Restarts, goal_resender
 from zenav.processes.supervisor.run import (connect_endpoint, exit_code, from_monitor, goal_markers,
-                                            goal_payload, mark_running, prepare_folder, print_summary,
-                                            run_id, split_processes)
+                                            goal_payload, mark_running, prepare_folder, run_id,
+                                            split_processes, summary_lines)
 
 # realtime only: niceness of every process but the sim, so that on a busy machine the clock's
 # owner is scheduled first
@@ -84,7 +85,7 @@ def main(argv=None) -> int:
         outcome = sup.watch()
     finally:
         summary = sup.finish(outcome)
-    print_summary(summary, sup.out)
+    print("\n".join(summary_lines(summary, sup.out)))
     return exit_code(summary)
 
 
@@ -105,7 +106,7 @@ class RunSetup:
         """From the flags; ZenavError or OSError on a start-up problem."""
         scenario = scenario_from_flags(args)
         local, remote = split_processes(args.processes)
-        name = run_id(scenario, args.drive_with)
+        name = run_id(scenario, args.drive_with, datetime.now())
         out = (args.out or Path("recordings") / name).resolve()
         prepare_folder(out, scenario)
         listen = args.listen or [f"tcp/127.0.0.1:{free_port()}"]
@@ -167,8 +168,9 @@ class Supervisor:
                             goal_resender(self.monitor, self.goal_pub, self.scenario, self.log), self.log)
         goal_xy = self.scenario.goal_poses[-1][:2]
         progress = None if self.args.quiet else (
-            lambda gt, now: print_progress(gt, goal_xy, now, self.wall0))
-        outcome = watch(self.monitor, restarts, self.stop, self.log, progress)
+            lambda gt, now: print(progress_line(gt, goal_xy, now, self.wall0), end="", file=sys.stderr,
+                                  flush=True))
+        outcome = watch(self.monitor, restarts, self.stop, self.log, time.monotonic, progress)
         return "interrupted" if self.interrupted.is_set() else outcome
 
     def finish(self, outcome: str) -> dict:
@@ -207,6 +209,18 @@ class Supervisor:
         nice = REALTIME_NICE if a.realtime and name != "sim" else 0
         with open(self.out / f"{name}.log", "a" if instance else "w") as logf:  # the child keeps its copy
             return start(cmd, logf, nice)
+
+
+def wait_gone(monitor: Monitor, names: list[str], log) -> None:
+    """Up to STOP_GRACE_S for the processes started elsewhere to leave the bus."""
+    deadline = time.monotonic() + STOP_GRACE_S
+    while time.monotonic() < deadline:
+        with monitor.lock:
+            left = set(names) & monitor.alive
+        if not left:
+            return
+        time.sleep(0.05)
+    log.warning("%s did not leave the bus within %.0f s", ", ".join(sorted(left)), STOP_GRACE_S)
 
 
 def _recover_unfinished(out: Path, log) -> list[str]:
