@@ -32,4 +32,5 @@ def test_a_cell_has_mean_median_p95_and_the_worst_with_its_run():
     assert (dev["worst"], dev["worst_run"]) == (0.4, "r1")  # lower is better: the largest
     iou = c["figures"]["map_iou"]
     assert (iou["worst"], iou["worst_run"]) == (0.7, "r1")  # higher is better: the smallest
+    assert iou["p95"] == np.percentile(ious, 5)  # and its p95 is on that side too
     assert c["figures"]["completion_time_s"]["n"] == 0

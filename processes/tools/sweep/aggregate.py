@@ -57,13 +57,14 @@ def worst(values: list[tuple[str, float]], better: str) -> tuple[str, float]:
 
 
 def figure_stats(values: list[tuple[str, float]], better: str) -> dict:
-    """mean, median, p95 and the worst (with its run id) over (run id, value) pairs."""
+    """mean, median, p95 and the worst (with its run id) over (run id, value) pairs. p95 is taken
+    on the bad side: the 95th percentile where lower is better, the 5th where higher is."""
     if not values:
         return {"n": 0, "mean": None, "median": None, "p95": None, "worst": None, "worst_run": None}
     v = np.array([x for _, x in values], dtype=float)
     run, bad = worst(values, better)
     return {"n": len(v), "mean": float(v.mean()), "median": float(np.median(v)),
-            "p95": float(np.percentile(v, 95)), "worst": float(bad), "worst_run": run}
+            "p95": float(np.percentile(v, 95 if better == "lower" else 5)), "worst": float(bad), "worst_run": run}
 
 
 def cells(records: list[dict]) -> dict:
