@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from zenav.common.geometry import compose, invert
 from zenav.common.protocol.clock import DT_S
 from zenav.common.scenario.params import EkfParams
 from zenav.processes.estimator.ekf import (
@@ -185,6 +186,27 @@ class EstimatorCore:
         return {"resets": self.resets, "bias_radps": self.bias_radps(),
                 **{f"{s}_{k}": getattr(h, k) for s, h in self.health.items()
                    for k in ("missing", "rejected", "silent_episodes")}}
+
+
+def checkpoint(core: EstimatorCore, odom: np.ndarray) -> dict:
+    """What a restarted estimator resumes from: the EKF's state (bias included) and dead reckoning,
+    with the odometry's pose at the same tick (plain floats, for JSON)."""
+    return {"ekf": [float(v) for v in core.ekf.x], "dead_reckoning": [float(v) for v in core.dead_reckoning],
+            "odom": [float(v) for v in odom[:3]]}
+
+
+def resumed(params: EkfParams, saved: dict, odom: np.ndarray) -> EstimatorCore:
+    """An estimator restarted mid-run, resumed from `saved` (a checkpoint of an earlier tick): its
+    EKF and dead-reckoning poses moved by what the odometry measured since, odom_then^-1 * odom_now,
+    so each estimate stays in the frame it was in (the map correction others hold stays valid); the
+    EKF keeps its rates and gyro bias, with the start's covariance."""
+    moved = compose(invert(tuple(saved["odom"])), tuple(odom[:3]))
+    core = EstimatorCore(params, compose(tuple(saved["ekf"][:3]), moved))
+    core.ekf.x[3:] = saved["ekf"][3:]
+    core.dead_reckoning[:3] = compose(tuple(saved["dead_reckoning"][:3]), moved)
+    core.dead_reckoning[3:] = saved["dead_reckoning"][3:]
+    core.odom_only = np.asarray(odom, dtype=float).copy()
+    return core
 
 
 def odometry_covariances(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

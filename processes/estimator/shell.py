@@ -10,12 +10,17 @@ estimator.stats.json with the resets and the gyro bias.
 
 from __future__ import annotations
 
+import json
+import os
+
 from zenav.common.errors import MessageRejected
 from zenav.common.protocol import messages
 from zenav.common.protocol.clock import ns_to_tick, tick_to_ns
 from zenav.common.protocol.topics import LIVE_EVERY_TICKS
 from zenav.common.runtime.loop import run_process
-from zenav.processes.estimator.core import EstimatorCore, odometry_covariances
+from zenav.processes.estimator.core import EstimatorCore, checkpoint, odometry_covariances, resumed
+
+CHECKPOINT_EVERY_TICKS = 60  # [ticks] how stale a restarted estimator's resume point can be
 
 
 class Shell:
@@ -48,10 +53,7 @@ class Shell:
         gyro = self._input(inputs, "imu", messages.imu_gyro_z)
         cmd = self._input(inputs, "cmd_vel", messages.twist_vw)
         if self.fresh and tick > 0 and odom is not None:
-            # restarted mid-run: the start pose is stale; the latest odometry is the best we have
-            self.core = EstimatorCore(self.ctx.scenario.ekf, tuple(odom[:3]))
-            self.ctx.log.warning("joined at tick %d: re-initialised every estimate from the latest "
-                                 "odometry (%.2f, %.2f, %.2f)", tick, *odom[:3])
+            self._rejoin(tick, odom)
         self.fresh = False
         if self.ctx.args.realtime and self.handled >= 0:
             # realtime hands over the newest clock: the ticks this process was late for are
@@ -60,6 +62,8 @@ class Shell:
                 self.core.step(None, None, cmd)
         self.handled = tick
         states, report = self.core.step(odom, gyro, cmd)
+        if tick % CHECKPOINT_EVERY_TICKS == 0 and odom is not None:
+            self._save_checkpoint(tick, odom)
         self._report(tick, report)
         self.ctx.stats["ekf"] = self.core.stats()
         out = []
@@ -70,6 +74,39 @@ class Shell:
         if tick % LIVE_EVERY_TICKS == 0:
             self._log(states)
         return out
+
+    def _checkpoint_path(self):
+        out = self.ctx.args.out
+        return None if out is None else out / "estimator.checkpoint.json"
+
+    def _save_checkpoint(self, tick: int, odom) -> None:
+        """Every CHECKPOINT_EVERY_TICKS: where a restarted instance resumes (written whole, then
+        renamed, so a kill mid-write leaves the previous one)."""
+        path = self._checkpoint_path()
+        if path is None:
+            return
+        body = {"recording_id": self.ctx.args.recording_id, "tick": tick, "state": checkpoint(self.core, odom)}
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(body))
+        os.replace(tmp, path)
+
+    def _rejoin(self, tick: int, odom) -> None:
+        """Restarted mid-run: the start pose is stale. Resume from this run's last checkpoint moved
+        by the odometry since, so the estimates stay in their frame; without one, start afresh from
+        the latest odometry (the map correction then no longer fits them)."""
+        path = self._checkpoint_path()
+        try:
+            saved = json.loads(path.read_text()) if path is not None and path.exists() else None
+        except (OSError, ValueError):
+            saved = None
+        if saved is not None and saved.get("recording_id") == self.ctx.args.recording_id:
+            self.core = resumed(self.ctx.scenario.ekf, saved["state"], odom)
+            self.ctx.log.warning("joined at tick %d: resumed every estimate from the checkpoint of "
+                                 "tick %d, moved by the odometry since", tick, saved["tick"])
+            return
+        self.core = EstimatorCore(self.ctx.scenario.ekf, tuple(odom[:3]))
+        self.ctx.log.warning("joined at tick %d: re-initialised every estimate from the latest "
+                             "odometry (%.2f, %.2f, %.2f)", tick, *odom[:3])
 
     def _report(self, tick: int, report) -> None:
         """Gate rejections as drops; silences, recoveries and resets logged."""

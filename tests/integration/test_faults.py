@@ -39,7 +39,8 @@ def test_a_killed_estimator_is_restarted_and_the_run_reaches_the_goal(tmp_path):
     assert proc.returncode == 0, stdout + stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["reached_goal"] and summary["collisions"] == 0
-    assert "joined at tick" in (out / "estimator.log").read_text()
+    # it resumed in its old frame (from its checkpoint), so the map correction still fits the estimate
+    assert "resumed every estimate from the checkpoint" in (out / "estimator.log").read_text()
     assert (out / "estimator.1.mcap").exists()
     # the killed instance's recording was recovered and every MCAP is whole and decodable
     assert "estimator.mcap" in summary["recovered_recordings"]

@@ -12,7 +12,8 @@ from scipy.stats import chi2
 from zenav.common.geometry import wrap_angle
 from zenav.common.protocol.clock import DT_S
 from zenav.common.scenario.params import EkfParams
-from zenav.processes.estimator.core import EstimatorCore, odometry_covariances
+from zenav.common.geometry import compose
+from zenav.processes.estimator.core import EstimatorCore, checkpoint, odometry_covariances, resumed
 from zenav.processes.estimator.ekf import (
     BIAS,
     H_GYRO,
@@ -281,3 +282,21 @@ def test_odometry_covariances_place_x_y_yaw_and_v_w_in_ros_order():
     assert pose[1, 5] == P[1, 2] and pose[2, 2] == 0
     assert twist[0, 0] == P[3, 3] and twist[0, 5] == P[3, 4] and twist[5, 5] == P[4, 4]
     assert twist[1, 1] == 0
+
+
+def test_a_restarted_estimator_resumes_in_its_frame_moved_by_the_odometry_since_its_checkpoint():
+    core = EstimatorCore(EkfParams(), (1.0, 2.0, 0.3))
+    odom = np.array([1.0, 2.0, 0.3, 0.0, 0.0])
+    for k in range(120):  # a turning drive; the odometry's own frame drifts away from the EKF's
+        odom = np.array([*compose(tuple(odom[:3]), (0.8 * DT_S, 0.0, 0.2 * DT_S)), 0.8, 0.2])
+        core.step(odom, 0.2 + 0.001, (0.8, 0.2))
+    core.ekf.x[:3] += (0.05, -0.03, 0.01)  # as if the EKF and the odometry disagreed by then
+    saved, odom_then = checkpoint(core, odom), odom.copy()
+    odom_now = np.array([*compose(tuple(odom[:3]), (0.4, 0.1, 0.25)), 0.8, 0.2])
+    back = resumed(EkfParams(), saved, odom_now)
+    moved = compose(tuple(core.ekf.x[:3]), (0.4, 0.1, 0.25))
+    assert np.allclose(back.ekf.x[:3], moved, atol=1e-12)
+    assert np.allclose(back.dead_reckoning[:3], compose(tuple(core.dead_reckoning[:3]), (0.4, 0.1, 0.25)), atol=1e-12)
+    assert back.ekf.x[5] == core.ekf.x[5] and back.ekf.x[3] == core.ekf.x[3]  # bias and rates kept
+    assert np.array_equal(back.odom_only, odom_now) and not np.allclose(back.ekf.x[:3], odom_now[:3])
+    assert np.allclose(odom_then[:3], saved["odom"])
