@@ -30,6 +30,7 @@ class Shell:
         self.last_tick = {"odom": -1, "imu": -1}
         self.fresh = True
         self.handled = -1  # the last tick stepped
+        self.checkpoint_tick = 0  # the last tick a checkpoint was written (or the start)
 
     def _input(self, inputs: dict, name: str, convert):
         """A message of this tick converted, or None (absent, repeated, unusable: counted, logged)."""
@@ -53,7 +54,8 @@ class Shell:
         gyro = self._input(inputs, "imu", messages.imu_gyro_z)
         cmd = self._input(inputs, "cmd_vel", messages.twist_vw)
         if self.fresh and tick > 0 and odom is not None:
-            self._rejoin(tick, odom)
+            if self._rejoin(tick, odom):
+                cmd = None  # the resumed dead reckoning is already moved up to this tick
         self.fresh = False
         if self.ctx.args.realtime and self.handled >= 0:
             # realtime hands over the newest clock: the ticks this process was late for are
@@ -62,7 +64,7 @@ class Shell:
                 self.core.step(None, None, cmd)
         self.handled = tick
         states, report = self.core.step(odom, gyro, cmd)
-        if tick % CHECKPOINT_EVERY_TICKS == 0 and odom is not None:
+        if odom is not None and tick - self.checkpoint_tick >= CHECKPOINT_EVERY_TICKS:
             self._save_checkpoint(tick, odom)
         self._report(tick, report)
         self.ctx.stats["ekf"] = self.core.stats()
@@ -85,28 +87,33 @@ class Shell:
         path = self._checkpoint_path()
         if path is None:
             return
+        self.checkpoint_tick = tick
         body = {"recording_id": self.ctx.args.recording_id, "tick": tick, "state": checkpoint(self.core, odom)}
         tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(body))
-        os.replace(tmp, path)
+        try:
+            tmp.write_text(json.dumps(body))
+            os.replace(tmp, path)
+        except OSError as exc:  # a full or read-only disk: the run goes on, a restart starts afresh
+            self.ctx.drops.drop("checkpoint", f"not written: {exc}")
 
-    def _rejoin(self, tick: int, odom) -> None:
+    def _rejoin(self, tick: int, odom) -> bool:
         """Restarted mid-run: the start pose is stale. Resume from this run's last checkpoint moved
         by the odometry since, so the estimates stay in their frame; without one, start afresh from
         the latest odometry (the map correction then no longer fits them)."""
         path = self._checkpoint_path()
         try:
             saved = json.loads(path.read_text()) if path is not None and path.exists() else None
-        except (OSError, ValueError):
-            saved = None
-        if saved is not None and saved.get("recording_id") == self.ctx.args.recording_id:
-            self.core = resumed(self.ctx.scenario.ekf, saved["state"], odom)
-            self.ctx.log.warning("joined at tick %d: resumed every estimate from the checkpoint of "
-                                 "tick %d, moved by the odometry since", tick, saved["tick"])
-            return
+            if saved is not None and saved["recording_id"] == self.ctx.args.recording_id:
+                self.core = resumed(self.ctx.scenario.ekf, saved["state"], odom)
+                self.ctx.log.warning("joined at tick %d: resumed every estimate from the checkpoint "
+                                     "of tick %d, moved by the odometry since", tick, saved["tick"])
+                return True
+        except (OSError, ValueError, KeyError, TypeError, IndexError, AttributeError) as exc:
+            self.ctx.log.warning("joined at tick %d: checkpoint unusable (%r)", tick, exc)
         self.core = EstimatorCore(self.ctx.scenario.ekf, tuple(odom[:3]))
         self.ctx.log.warning("joined at tick %d: re-initialised every estimate from the latest "
                              "odometry (%.2f, %.2f, %.2f)", tick, *odom[:3])
+        return False
 
     def _report(self, tick: int, report) -> None:
         """Gate rejections as drops; silences, recoveries and resets logged."""

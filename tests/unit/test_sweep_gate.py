@@ -62,3 +62,13 @@ def test_a_baseline_cell_missing_from_the_sweep_fails_and_success_rate_counts():
 def test_a_bad_tolerance_is_refused(bad):
     with pytest.raises(SweepError, match="--tolerance"):
         parse_tolerances([bad])
+
+
+@pytest.mark.parametrize("body", ['{"cells": {"c": {"collisions": 0}}}', '{"cells": {"c": 3}}', '[]'])
+def test_a_malformed_baseline_is_refused_before_any_run(tmp_path, body):
+    from zenav.processes.tools.sweep.gate import read_baseline
+
+    path = tmp_path / "sweep.json"
+    path.write_text(body)
+    with pytest.raises(SweepError, match="not a sweep.json"):
+        read_baseline(path)

@@ -38,8 +38,10 @@ def parse_tolerances(items: list[str]) -> dict[str, float]:
 def read_baseline(path: Path) -> dict:
     try:
         cells = json.loads(Path(path).read_text())["cells"]
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise SweepError(f"--baseline {path}: not a sweep.json ({exc})") from None
+        for cell in cells.values():
+            cell_values(cell)  # a malformed cell is bad input now, not a traceback after the sweep
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise SweepError(f"--baseline {path}: not a sweep.json ({exc!r})") from None
     return cells
 
 
