@@ -6,7 +6,6 @@ loads neither the bus nor the viewer.
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import sys
 
@@ -20,7 +19,8 @@ USAGE = """usage: zenav COMMAND [flags]
   sweep      many runs over scenarios, seeds, modes, grids and start/goal pairs, here or on Ray
   replay     feed a recording to the processes again and compare what they publish
   diff       two runs' summaries and per-topic divergence side by side
-  bench      the benchmark: real-time factor, latencies, per-operation costs"""
+  bench      the benchmark: real-time factor, latencies, per-operation costs
+  router     a zenoh router for runs across networks (zenav router --listen tcp/0.0.0.0:7447)"""
 
 # name -> "module:function(argv)"
 COMMANDS = {"run": "zenav.processes.supervisor.shell:main",
@@ -30,7 +30,8 @@ COMMANDS = {"run": "zenav.processes.supervisor.shell:main",
             "sweep": "zenav.processes.tools.sweep.cli:main",
             "replay": "zenav.processes.tools.replay:main",
             "diff": "zenav.processes.tools.replay:diff_main",
-            "bench": "zenav.processes.tools.bench:main"}
+            "bench": "zenav.processes.tools.bench:main",
+            "router": "zenav.processes.tools.router:main"}
 
 
 def main(argv=None) -> int:
@@ -51,9 +52,10 @@ def scenarios_command(argv=None) -> int:
     """`zenav scenarios`: the built-ins, a line each; `--export-grid NAME OUT.npy|OUT.pgm` writes a
     scenario's ground-truth grid (common/scenario/world.py export_grid)."""
     from zenav.common.errors import ConfigError
+    from zenav.common.runtime.flags import OneLineParser
     from zenav.common.scenario.load import builtin_names, load
 
-    p = argparse.ArgumentParser(prog="zenav scenarios", description="List the built-in scenarios.")
+    p = OneLineParser(prog="zenav scenarios", description="List the built-in scenarios.")
     p.add_argument("--export-grid", nargs=2, metavar=("SCENARIO", "OUT"),
                    help="write the ground-truth occupancy grid (.npy bool, or .pgm image)")
     p.add_argument("--resolution", type=float, default=0.05, help="[m] cell size of the exported grid")

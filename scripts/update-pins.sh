@@ -9,13 +9,13 @@ PY=${PYTHON:-$(command -v python3.11 || command -v python3)}
 rm -rf .venv-pins
 "$PY" -m venv .venv-pins
 .venv-pins/bin/python -m pip install --quiet --upgrade pip
-.venv-pins/bin/python -m pip install --quiet -e ".[ray]"  # the extras' pins too
+.venv-pins/bin/python -m pip install --quiet -e ".[ray,test]"  # the extras' pins too
 {
   sed -n '1,/^# which refreshes/p' constraints.txt
   .venv-pins/bin/python -m pip freeze --exclude-editable | grep -v '^zenav'
 } > constraints.txt.new
 mv constraints.txt.new constraints.txt
 rm -rf .venv-pins .venv
-ZENAV_EXTRAS=ray ./scripts/setup.sh
+ZENAV_EXTRAS=ray,test ./scripts/setup.sh
 RERUN_ANALYTICS=0 .venv/bin/zenav replay --refresh-golden
 git --no-pager diff --stat constraints.txt recordings/golden

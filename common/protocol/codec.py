@@ -1,4 +1,5 @@
-"""The only place bytes are made: CDR over rosbags' ROS 2 Jazzy types, plus ros2msg schema text for MCAP."""
+"""The only place bytes are made: CDR over rosbags' ROS 2 Jazzy types, ros2msg schema text for MCAP,
+and rmw_zenoh's sample attachment."""
 
 from __future__ import annotations
 
@@ -54,3 +55,23 @@ def peek_stamp_ns(raw: bytes) -> int | None:
 def schema_text(msgtype: str) -> str:
     """ros2msg schema (the main .msg then '====' MSG: blocks), as MCAP's ros2 profile expects."""
     return TYPESTORE.generate_msgdef(msgtype, ros_version=2)[0]
+
+
+# rmw_zenoh's attachment on every sample (ros2/rmw_zenoh docs/design.md, "Publishers"): int64 LE
+# sequence number, int64 LE source timestamp [ns since the Unix epoch], one byte for the GID's
+# length (16), the publisher's 16-byte GID. A ROS 2 subscription drops a sample without it.
+_ATTACHMENT = struct.Struct("<qqB16s")
+ATTACHMENT_BYTES = _ATTACHMENT.size
+
+
+def attachment(sequence: int, source_ns: int, gid: bytes) -> bytes:
+    """The 33 attachment bytes of one sample."""
+    return _ATTACHMENT.pack(sequence, source_ns, len(gid), gid)
+
+
+def read_attachment(raw: bytes) -> tuple[int, int, bytes]:
+    """(sequence, source timestamp [ns], GID) of an attachment; CodecError when malformed."""
+    if len(raw) != ATTACHMENT_BYTES or raw[16] != 16:
+        raise CodecError(f"{len(raw)}-byte attachment is not rmw_zenoh's 33-byte layout")
+    sequence, source_ns, _, gid = _ATTACHMENT.unpack(raw)
+    return sequence, source_ns, gid

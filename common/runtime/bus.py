@@ -2,7 +2,13 @@
 
 The supervisor listens on one loopback port and hands it to the processes it starts (`--connect`);
 each process also listens on an ephemeral port of the same host so gossip can link peers directly
-(one hop, not two through the supervisor). Runs are isolated because nobody scouts by multicast.
+(one hop, not two through the supervisor). Runs are isolated because nobody scouts by multicast;
+`--ros2 ENDPOINT` links them to an rmw_zenoh router as well.
+
+On the wire the bus speaks ROS 2 as rmw_zenoh does (ros2/rmw_zenoh docs/design.md; the formats are
+in common/protocol/ros2.py): data on `<domain>/<namespace>/<topic>/<DDS type>/<type hash>`, every
+sample with rmw_zenoh's attachment, and, for a bus opened as a node, liveliness tokens for the node
+and each of its publishers and subscriptions. zenav's own health tokens stay beside them.
 """
 
 from __future__ import annotations
@@ -14,12 +20,15 @@ from collections.abc import Callable, Iterable
 import zenoh
 
 from zenav.common.errors import BusError
+from zenav.common.protocol import ros2
+from zenav.common.protocol.codec import attachment
 from zenav.common.protocol.topics import DEFAULT_NAMESPACE, topic
 
 HEALTH_PREFIX = "health"
 
 
-def session_config(connect: Iterable[str] = (), listen: Iterable[str] = ()) -> zenoh.Config:
+def session_config(connect: Iterable[str] = (), listen: Iterable[str] = (), link=None) -> zenoh.Config:
+    """`link`: common/runtime/security.py's Link (TLS, access control, client mode), or None."""
     connect, listen = list(connect), list(listen)
     if not listen:
         host = _host_of(connect[0]) if connect else "127.0.0.1"
@@ -29,6 +38,8 @@ def session_config(connect: Iterable[str] = (), listen: Iterable[str] = ()) -> z
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("listen/endpoints", json.dumps(listen))
     conf.insert_json5("connect/endpoints", json.dumps(connect))
+    if link is not None:
+        link.apply(conf, connect, listen)
     return conf
 
 
@@ -38,28 +49,65 @@ def _host_of(endpoint: str) -> str:
     return addr.rsplit(":", 1)[0]
 
 
-class Bus:
-    """A zenoh session keyed by robot namespace. Publishers block rather than drop (lockstep needs all)."""
+class Publisher:
+    """A zenoh publisher that puts every payload with rmw_zenoh's attachment: a sequence number
+    counted from 1, the source timestamp (wall clock, ns since the Unix epoch) and its GID."""
 
-    def __init__(self, session: zenoh.Session, namespace: str = DEFAULT_NAMESPACE):
+    __slots__ = ("_pub", "gid", "sequence")
+
+    def __init__(self, pub, gid: bytes):
+        self._pub, self.gid, self.sequence = pub, gid, 0
+
+    def put(self, payload: bytes) -> None:
+        self.sequence += 1
+        self._pub.put(payload, attachment=attachment(self.sequence, time.time_ns(), self.gid))
+
+    @property
+    def matching_status(self):
+        return self._pub.matching_status
+
+    @property
+    def key_expr(self) -> str:
+        return str(self._pub.key_expr)
+
+
+class Bus:
+    """A zenoh session keyed by robot namespace. Publishers block rather than drop (lockstep needs all).
+
+    `node`: the ROS 2 node name this bus appears as (its liveliness tokens); None declares none
+    (tools, tests). `domain_id`: ROS_DOMAIN_ID, the first chunk of every data key."""
+
+    def __init__(self, session: zenoh.Session, namespace: str = DEFAULT_NAMESPACE, node: str | None = None,
+                 domain_id: int = ros2.DEFAULT_DOMAIN_ID):
         self.session = session
         self.namespace = namespace
+        self.node, self.domain_id = node, domain_id
         self._keep: list = []  # subscribers are undeclared when garbage-collected
+        self._zid = str(session.zid())
+        self._entities = 0  # entity ids within the node; the node itself is 0
+        # zenav's health tokens: under the namespace (and the domain, when not the default one)
+        self._alive_root = namespace if domain_id == ros2.DEFAULT_DOMAIN_ID else f"{domain_id}/{namespace}"
+        if node is not None:
+            self._token(ros2.node_token(domain_id, self._zid, 0, namespace, node))
 
     @classmethod
     def open(cls, connect: Iterable[str] = (), listen: Iterable[str] = (),
-             namespace: str = DEFAULT_NAMESPACE, connect_timeout_s: float = 5.0) -> Bus:
-        connect = list(connect)
+             namespace: str = DEFAULT_NAMESPACE, connect_timeout_s: float = 5.0, node: str | None = None,
+             domain_id: int = ros2.DEFAULT_DOMAIN_ID, router: str | None = None, link=None) -> Bus:
+        """`router`: an rmw_zenoh router's endpoint (`--ros2`), connected to besides `connect`."""
+        connect = list(connect) + ([router] if router else [])
         try:
-            session = zenoh.open(session_config(connect, listen))
+            session = zenoh.open(session_config(connect, listen, link))
         except zenoh.ZError as exc:
             raise BusError(f"cannot open zenoh session (listen {list(listen) or 'ephemeral'}): {exc}; "
                            "pick a free port or another --listen endpoint") from exc
-        bus = cls(session, namespace)
+        bus = cls(session, namespace, node, domain_id)
         if connect and not bus._wait_for_any_peer(connect_timeout_s):
             session.close()
+            hint = f"is a router (zenav router) running at {router}?" if router and connect == [router] \
+                else "is the supervisor (zenav run) listening there?"
             raise BusError(f"no zenoh peer answered at {', '.join(connect)} within {connect_timeout_s:g} s; "
-                           "is the supervisor (zenav run) listening there?")
+                           + hint)
         return bus
 
     def _wait_for_any_peer(self, timeout_s: float) -> bool:
@@ -71,36 +119,67 @@ class Bus:
         return False
 
     def key(self, topic_name: str) -> str:
+        """The topic's name under the namespace, `carter/odom`: what recordings call it."""
         return f"{self.namespace}/{topic_name}"
 
-    def publisher(self, topic_name: str):
+    def wire_key(self, topic_name: str) -> str:
+        """The topic's data key on the wire, rmw_zenoh's: `0/carter/odom/nav_msgs::msg::dds_::Odometry_/RIHS01_...`."""
+        return ros2.topic_key(self.domain_id, self.namespace, topic_name, topic(topic_name).msgtype)
+
+    def _token(self, key: str) -> str:
+        self._keep.append(self.session.liveliness().declare_token(key))
+        return key
+
+    def _endpoint(self, kind: str, topic_name: str) -> str:
+        """Declare the ROS 2 graph token of a publisher or subscription; the token's text either way."""
+        self._entities += 1
+        token = ros2.endpoint_token(self.domain_id, self._zid, 0, self._entities, kind, self.namespace,
+                                    self.node or "_", topic_name, topic(topic_name).msgtype)
+        return self._token(token) if self.node is not None else token
+
+    def publisher(self, topic_name: str) -> Publisher:
         topic(topic_name)  # unknown names fail here, not silently on the wire
-        return self.session.declare_publisher(
-            self.key(topic_name), congestion_control=zenoh.CongestionControl.BLOCK,
+        pub = self.session.declare_publisher(
+            self.wire_key(topic_name), congestion_control=zenoh.CongestionControl.BLOCK,
             priority=zenoh.Priority.REAL_TIME, express=True)
+        return Publisher(pub, ros2.gid(self._endpoint(ros2.PUBLISHER, topic_name)))
 
     def subscribe(self, topic_name: str, callback: Callable[[bytes], None]) -> None:
         """Call `callback(payload_bytes)` on zenoh's thread for every sample on the topic."""
         topic(topic_name)
-        sub = self.session.declare_subscriber(self.key(topic_name),
+        sub = self.session.declare_subscriber(self.wire_key(topic_name),
                                               lambda sample: callback(sample.payload.to_bytes()))
         self._keep.append(sub)
+        self._endpoint(ros2.SUBSCRIPTION, topic_name)
 
     def declare_alive(self, process: str, prefix: str = HEALTH_PREFIX):
         """Liveliness token `<ns>/<prefix>/<process>`: it vanishes when the process dies or closes."""
-        token = self.session.liveliness().declare_token(f"{self.namespace}/{prefix}/{process}")
+        token = self.session.liveliness().declare_token(f"{self._alive_root}/{prefix}/{process}")
         self._keep.append(token)
         return token
 
     def watch_alive(self, callback: Callable[[str, bool], None], prefix: str = HEALTH_PREFIX) -> None:
         """`callback(process, alive)` for every token appearing (True) or vanishing (False)."""
-        prefix = f"{self.namespace}/{prefix}/"
+        prefix = f"{self._alive_root}/{prefix}/"
 
         def on_sample(sample):
             name = str(sample.key_expr)[len(prefix):]
             callback(name, sample.kind == zenoh.SampleKind.PUT)
 
         sub = self.session.liveliness().declare_subscriber(prefix + "*", on_sample, history=True)
+        self._keep.append(sub)
+
+    def watch_graph(self, callback: Callable[[dict, bool], None]) -> None:
+        """`callback(fields, alive)` for every ROS 2 graph token of this domain appearing or vanishing
+        (fields as common/protocol/ros2.parse_token gives them; tokens that are not one are skipped)."""
+
+        def on_sample(sample):
+            fields = ros2.parse_token(str(sample.key_expr))
+            if fields is not None:
+                callback(fields, sample.kind == zenoh.SampleKind.PUT)
+
+        sub = self.session.liveliness().declare_subscriber(f"{ros2.ADMIN_SPACE}/{self.domain_id}/**",
+                                                           on_sample, history=True)
         self._keep.append(sub)
 
     def close(self) -> None:

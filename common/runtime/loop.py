@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 from zenav.common.errors import ZenavError
 from zenav.common.protocol.clock import tick_to_ns
 from zenav.common.protocol.topics import TOPICS, inputs_of, runs_at
+from zenav.common.recording.blueprint import layout
+from zenav.common.recording.live import resolve_viewer
 from zenav.common.recording.sinks import McapSink, NullMcap, NullRerun, RerunSink
 from zenav.common.runtime.barrier import mesh_barrier
 from zenav.common.runtime.bus import Bus
@@ -26,6 +28,7 @@ from zenav.common.runtime.flags import process_parser, record_stem, scenario_fro
 from zenav.common.runtime.inbox import Inbox
 from zenav.common.runtime.logs import GC_PAUSES, RateLimitedLog, setup_logging
 from zenav.common.runtime.outbox import Outbox
+from zenav.common.runtime.security import Link
 from zenav.common.runtime.signals import stop_on_shutdown_event, stop_on_signals
 from zenav.common.scenario.params import Scenario
 
@@ -75,16 +78,19 @@ def open_context(name: str, doc: str, argv) -> tuple[Context, object, threading.
     log = setup_logging(name)
     try:
         scenario = scenario_from_flags(args)
+        args.viewer = resolve_viewer(args.viewer, args.no_record, log)
         if args.out is not None and not args.no_record:
             args.out.mkdir(parents=True, exist_ok=True)
-        bus = Bus.open(args.connect, args.listen, args.namespace)
+        bus = Bus.open(args.connect, args.listen, args.namespace, node=name, domain_id=args.domain_id,
+                       router=args.ros2, link=Link.from_args(args, name))
     except (ZenavError, OSError) as exc:
         print(f"zenav {name}: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
     record = args.out is not None and not args.no_record
     stem = record_stem(name, args.instance)
     mcap = McapSink(args.out / f"{stem}.mcap") if record else NullMcap()
-    rerun = RerunSink(args.out / f"{stem}.rrd", args.recording_id) if record else NullRerun()
+    rerun = RerunSink(args.out / f"{stem}.rrd", args.recording_id, layout(scenario.world.size_m),
+                      args.viewer) if record else NullRerun()
     ctx = Context(name, args, scenario, bus, rerun, log, RateLimitedLog(log))
     gc.callbacks.append(GC_PAUSES)
     gc.freeze()  # what start-up built (modules, the typestore, the scenario) is never garbage
@@ -164,4 +170,9 @@ def write_stats(ctx: Context, published: int) -> None:
     out = ctx.args.out
     if out is not None and not ctx.args.no_record:
         stem = record_stem(ctx.name, ctx.args.instance)
-        (out / f"{stem}.stats.json").write_text(json.dumps(ctx.stats, indent=2, sort_keys=True))
+        path = out / f"{stem}.stats.json"
+        try:
+            path.write_text(json.dumps(ctx.stats, indent=2, sort_keys=True))
+        except OSError as exc:  # the disk is full: the run's summary goes without them
+            path.unlink(missing_ok=True)
+            ctx.log.error("%s not written: %s", path.name, exc)

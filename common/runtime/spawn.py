@@ -30,11 +30,14 @@ def free_port(host: str = "127.0.0.1") -> int:
 def process_command(name: str, scenario: str, connect: str, drive_with: str, out: str,
                     recording_id: str, namespace: str, sets: Iterable[str] = (), instance: int = 0,
                     seed: int | None = None, realtime: bool = False,
-                    no_record: bool = False) -> list[str]:
+                    no_record: bool = False, domain_id: int = 0, ros2: str | None = None,
+                    viewer: str | None = None) -> list[str]:
     """The command line of one pipeline process, with the flags every process takes."""
     cmd = [sys.executable, "-m", f"zenav.processes.{name}", "--scenario", scenario, "--connect", connect,
            "--drive-with", drive_with, "--out", out, "--recording-id", recording_id,
-           "--namespace", namespace, "--instance", str(instance)]
+           "--namespace", namespace, "--instance", str(instance), "--domain-id", str(domain_id)]
+    if ros2:
+        cmd += ["--ros2", ros2]
     for item in sets:
         cmd += ["--set", item]
     if seed is not None:
@@ -43,6 +46,8 @@ def process_command(name: str, scenario: str, connect: str, drive_with: str, out
         cmd.append("--realtime")
     if no_record:
         cmd.append("--no-record")
+    if viewer:
+        cmd += ["--viewer", viewer]
     return cmd
 
 
