@@ -127,6 +127,8 @@ def _estimation(rec, out: Path, gt_ticks: np.ndarray, gt: np.ndarray, drive_with
             errors = (drive_pose_errors(est.ticks, est.states, ref, *series.corrections(rec)) if corrected
                       else estimation[mode])
             localization = {"drive_with": drive_with, "map_corrected": corrected, **errors}
+            drive = drive_poses(est.ticks, est.states, *series.corrections(rec)) if corrected else est.states
+            _log_drive_errors(rerun, est.ticks, drive, ref)
     for mode, (est, ref) in matched.items():
         pose, gt_pose = est.states[:, :3], ref[:, :3]
         rerun.series(f"metrics/heading_error/{mode}", est.ticks, np.abs(wrap_angle(pose[:, 2] - gt_pose[:, 2])))
@@ -134,6 +136,13 @@ def _estimation(rec, out: Path, gt_ticks: np.ndarray, gt: np.ndarray, drive_with
             estimation["ekf"].update(nees_summary(gt_pose, pose, est.covs))
             rerun.series("metrics/nees/ekf", est.ticks, nees_series(gt_pose, pose, est.covs))
     return estimation, localization
+
+
+def _log_drive_errors(rerun, ticks: np.ndarray, drive: np.ndarray, ref: np.ndarray) -> None:
+    """The drive pose's position and heading errors, beside the estimators' in the same plots."""
+    if len(ticks):
+        rerun.series("metrics/position_error/drive", ticks, np.linalg.norm(drive[:, :2] - ref[:, :2], axis=1))
+        rerun.series("metrics/heading_error/drive", ticks, np.abs(wrap_angle(drive[:, 2] - ref[:, 2])))
 
 
 def drive_pose_errors(ticks: np.ndarray, est: np.ndarray, gt: np.ndarray, c_ticks: np.ndarray,
@@ -146,10 +155,14 @@ def drive_pose_errors(ticks: np.ndarray, est: np.ndarray, gt: np.ndarray, c_tick
     """
     if not len(ticks):
         return None
+    return estimation_errors(gt[:, :3], drive_poses(ticks, est, c_ticks, corr))
+
+
+def drive_poses(ticks: np.ndarray, est: np.ndarray, c_ticks: np.ndarray, corr: np.ndarray) -> np.ndarray:
+    """(N, 3) the pose the planner and controller drove by at each tick (see drive_pose_errors)."""
     held = np.searchsorted(c_ticks, ticks - PIPELINE_LAG, side="right") - 1
     identity = (0.0, 0.0, 0.0)
-    pose = np.array([compose(tuple(corr[i]) if i >= 0 else identity, tuple(e[:3])) for i, e in zip(held, est)])
-    return estimation_errors(gt[:, :3], pose)
+    return np.array([compose(tuple(corr[i]) if i >= 0 else identity, tuple(e[:3])) for i, e in zip(held, est)])
 
 
 def plan_reasons(stats: dict) -> dict[int, str]:

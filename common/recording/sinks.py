@@ -1,5 +1,6 @@
 """Where a process writes what it did: its own MCAP (every published payload, byte for byte) and
-its own Rerun .rrd (one recording id per run, sim time as the timeline). Reading a run back is
+its own Rerun .rrd (one recording id per run, sim time as the timeline), carrying the run's layout
+(.blueprint), and with --viewer the same Rerun data live to a viewer (.live). Reading a run back is
 zenav.common.recording.reader's; mending an unfinished recording, .recovery's.
 """
 
@@ -15,13 +16,21 @@ from mcap.writer import CompressionType, Writer
 from zenav.common.protocol.clock import tick_to_s
 from zenav.common.protocol.codec import schema_text
 from zenav.common.protocol.topics import CLOCK_HZ
+from zenav.common.recording.blueprint import COLORS, trail_entity
 
 APP_ID = "zenav"
 FLUSH_EVERY_S = 0.5  # [s] wall: bounds what a SIGKILL can lose
+LIVE_FLUSH_S = 2.0  # [s] wall: what a closing process gives a live viewer to take the rest
+TRAIL_Z_M = 0.015  # [m] trails above the map and costmap layers, below the plan
 
 
 class McapSink:
-    """ROS 2 profile MCAP: ros2msg schemas, cdr channels, log_time = publish_time = sim time."""
+    """ROS 2 profile MCAP: ros2msg schemas, cdr channels, log_time = publish_time = sim time.
+
+    A write that fails (the disk is full) stops the recording, not the process: the file is cut
+    back to its last whole chunk and closed with a footer that has no summary, so MCAP readers
+    read it linearly; `stopped` then says where it stopped and why.
+    """
 
     def __init__(self, path: Path):
         self.path = Path(path)
@@ -33,8 +42,19 @@ class McapSink:
         self._channels: dict[str, int] = {}
         self._last_flush = time.monotonic()
         self.count = 0
+        self._file.flush()
+        self._whole = self._file.tell()  # [bytes] up to the last chunk known to be on disk
+        self.stopped: tuple[int, str] | None = None  # (log time [ns], reason) of a failed write
 
     def write(self, channel: str, msgtype: str, raw: bytes, log_ns: int) -> None:
+        if self.stopped is not None:
+            return
+        try:
+            self._write(channel, msgtype, raw, log_ns)
+        except OSError as exc:
+            self._stop(log_ns, exc)
+
+    def _write(self, channel: str, msgtype: str, raw: bytes, log_ns: int) -> None:
         cid = self._channels.get(channel)
         if cid is None:
             sid = self._schemas.get(msgtype)
@@ -49,33 +69,89 @@ class McapSink:
         now = time.monotonic()
         if now - self._last_flush > FLUSH_EVERY_S:
             self._writer.flush()  # closes the chunk in progress: what a SIGKILL loses is bounded
+            self._file.flush()
+            self._whole = self._file.tell()
             self._last_flush = now
 
     def close(self) -> None:
         if self._file.closed:
             return
-        self._writer.finish()
-        self._file.close()
+        try:
+            self._writer.finish()
+            self._file.close()
+        except OSError as exc:
+            self._stop(self._last_ns(), exc)
+
+    def _last_ns(self) -> int:
+        return -1 if self.stopped is None else self.stopped[0]
+
+    def _stop(self, log_ns: int, exc: OSError) -> None:
+        """After a failed write: cut the file back to its last whole chunk and close it with a
+        summary-less footer (left footer-less if even that does not fit)."""
+        self.stopped = (log_ns, exc.strerror or str(exc))
+        try:
+            self._file.close()
+        except OSError:
+            pass  # the buffered tail could not be written either: cut off below
+        _close_cut(self.path, self._whole)
+
+
+def _close_cut(path: Path, size: int) -> None:
+    """Truncate an MCAP to `size` bytes (whole records) and end it with DataEnd, a Footer without a
+    summary and the magic; on a full disk that may not fit, and the file is left cut at `size`."""
+    from mcap.data_stream import RecordBuilder
+    from mcap.records import DataEnd, Footer
+    from mcap.writer import MCAP0_MAGIC
+
+    builder = RecordBuilder()
+    DataEnd(data_section_crc=0).write(builder)
+    Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(builder)
+    try:
+        with open(path, "r+b") as f:
+            f.truncate(size)
+            f.seek(size)
+            f.write(builder.end() + MCAP0_MAGIC)
+    except OSError:
+        try:
+            with open(path, "r+b") as f:
+                f.truncate(size)
+        except OSError:
+            pass
 
 
 class RerunSink:
-    """A Rerun recording stream saved to `path`; all processes of a run share `recording_id`."""
+    """A Rerun recording stream saved to `path`; all processes of a run share `recording_id`. With
+    `viewer` (a gRPC URL) a second stream of the same recording sends the same data live, so the file
+    is written exactly as without it and a viewer that goes away costs the file nothing."""
 
-    def __init__(self, path: Path, recording_id: str, blueprint=None):
+    def __init__(self, path: Path, recording_id: str, blueprint=None, viewer: str | None = None):
         self.rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
         self.rec.save(str(path), default_blueprint=blueprint)
+        self._streams = [self.rec]
+        self.live = None
+        if viewer:
+            self.live = rr.RecordingStream(APP_ID, recording_id=recording_id)
+            self.live.connect_grpc(viewer, default_blueprint=blueprint)
+            self._streams.append(self.live)
         self._last_flush = time.monotonic()
+        self.stopped: str | None = None  # why rerun's file writer gave up (the disk is full)
+        self._trail_ends: dict[str, list[float]] = {}
 
     def set_tick(self, tick: int) -> None:
-        self.rec.set_time("tick", sequence=tick)
-        self.rec.set_time("sim_time", duration=tick_to_s(tick))
+        for s in self._streams:
+            s.set_time("tick", sequence=tick)
+            s.set_time("sim_time", duration=tick_to_s(tick))
 
     def log(self, entity: str, archetype, static: bool = False) -> None:
-        self.rec.log(entity, archetype, static=static)
+        for s in self._streams:
+            s.log(entity, archetype, static=static)
         now = time.monotonic()
-        if now - self._last_flush > FLUSH_EVERY_S:
-            self.rec.flush()
+        if now - self._last_flush > FLUSH_EVERY_S and self.stopped is None:
             self._last_flush = now
+            try:
+                self.rec.flush()  # the file only: the live stream drains in the background
+            except RuntimeError as exc:  # its writer thread stopped: the recording, not the process
+                self.stopped = str(exc)
 
     def text(self, entity: str, line: str, level: str = "INFO") -> None:
         self.log(entity, rr.TextLog(line, level=level))
@@ -88,26 +164,45 @@ class RerunSink:
         if len(ticks) == 0:
             return
         ticks = np.asarray(ticks, dtype=np.int64)
-        self.rec.send_columns(entity, indexes=[rr.TimeColumn("tick", sequence=ticks),
-                                               rr.TimeColumn("sim_time", duration=ticks / CLOCK_HZ)],
-                              columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)))
+        for s in self._streams:
+            s.send_columns(entity, indexes=[rr.TimeColumn("tick", sequence=ticks),
+                                            rr.TimeColumn("sim_time", duration=ticks / CLOCK_HZ)],
+                           columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)))
 
     def points(self, entity: str, xyz, radii=0.03, colors=None, labels=None) -> None:
         self.log(entity, rr.Points3D(xyz, radii=radii, colors=colors, labels=labels))
 
-    def points2d(self, entity: str, xy, radii=1.0, colors=None) -> None:
-        """2D points, e.g. a scan in a map image's pixel coordinates, drawn over that image."""
-        self.log(entity, rr.Points2D(xy, radii=radii, colors=colors))
-
     def path(self, entity: str, xyz, color=(255, 200, 0), radius=0.03) -> None:
         self.log(entity, rr.LineStrips3D([xyz], colors=[color], radii=radius))
+
+    def trail(self, source: str, x: float, y: float, radius: float = 0.02) -> None:
+        """One more segment of a pose source's trail (ground_truth, an estimate, drive) in the
+        top-down view, which shows every segment up to the time cursor."""
+        end = [float(x), float(y), TRAIL_Z_M]
+        last = self._trail_ends.get(source)
+        self._trail_ends[source] = end
+        if last is not None:
+            self.log(trail_entity(source), rr.LineStrips3D([[last, end]], colors=[COLORS[source]],
+                                                           radii=radius))
+
+    def floor_image(self, entity: str, pixels: np.ndarray, origin_xy, resolution_m: float,
+                    z: float = 0.0) -> None:
+        """A north-up grey picture of the floor (row 0 the north edge, e.g. a map) laid on the
+        ground plane, its south-west corner at origin_xy, one pixel resolution_m wide."""
+        h, w = pixels.shape
+        x0, y0 = origin_xy
+        x1, y1 = x0 + w * resolution_m, y0 + h * resolution_m
+        self.log(entity, rr.Mesh3D(
+            vertex_positions=[[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]],
+            triangle_indices=[[0, 1, 2], [0, 2, 3]], vertex_texcoords=[[0, 1], [1, 1], [1, 0], [0, 0]],
+            albedo_texture=np.repeat(pixels[:, :, None], 3, axis=2)))
+
+    def series_names(self, entity: str, names: list[str]) -> None:
+        self.log(entity, rr.SeriesLines(names=names), static=True)
 
     def pose(self, entity: str, x: float, y: float, yaw: float) -> None:
         self.log(entity, rr.Transform3D(translation=[x, y, 0.0],
                                         quaternion=[0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)]))
-
-    def image(self, entity: str, pixels: np.ndarray) -> None:
-        self.log(entity, rr.Image(pixels))
 
     def boxes(self, entity: str, centers, half_sizes, yaws=None, colors=None, labels=None,
               static: bool = False) -> None:
@@ -116,12 +211,25 @@ class RerunSink:
                                     colors=colors, labels=labels, show_labels=False,
                                     fill_mode="Solid"), static=static)
 
+    def arrow(self, entity: str, origin, vector, color, static: bool = False) -> None:
+        self.log(entity, rr.Arrows3D(origins=[origin], vectors=[vector], colors=[color]), static=static)
+
     def world_frame(self, entity: str = "world") -> None:
         self.log(entity, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
 
     def close(self) -> None:
-        self.rec.flush()
-        self.rec.disconnect()  # writes the .rrd footer
+        try:
+            if self.stopped is None:
+                self.rec.flush()
+            self.rec.disconnect()  # writes the .rrd footer
+        except RuntimeError as exc:  # the disk is full: the file ends where its writer stopped
+            self.stopped = str(exc)
+        if self.live is not None:
+            try:
+                self.live.flush(timeout_sec=LIVE_FLUSH_S)
+            except RuntimeError:
+                pass  # the viewer went away: the file has everything
+            self.live.disconnect()
 
 
 class NullRerun:
@@ -142,22 +250,3 @@ class NullMcap:
 
     def write(self, channel: str, msgtype: str, raw: bytes, log_ns: int) -> None: ...
     def close(self) -> None: ...
-
-
-def blueprint():
-    """The viewer layout of a run: 3D world, map and costmap, error plots, logs."""
-    import rerun.blueprint as rrb
-
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial3DView(origin="/world", name="world"),
-            rrb.Vertical(
-                rrb.Horizontal(rrb.Spatial2DView(origin="/map/occupancy", name="map"),
-                               rrb.Spatial2DView(origin="/map/costmap", name="costmap")),
-                rrb.TimeSeriesView(origin="/metrics", name="errors"),
-                rrb.TextLogView(origin="/logs", name="logs"),
-            ),
-            column_shares=[3, 2],
-        ),
-        collapse_panels=True,
-    )

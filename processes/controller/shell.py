@@ -66,6 +66,8 @@ class Shell:
             self.ctx.stats["guard_ticks"] += 1
         if tick % LIVE_EVERY_TICKS == 0:
             self.ctx.rerun.scalars("metrics/cmd_vel", [cmd.v, cmd.w])
+            if pose is not None:
+                self.ctx.rerun.trail("drive", pose[0], pose[1])
         return [("cmd_vel", messages.twist_stamped(ns, cmd.v, cmd.w)), *self._events(tick, ns, cmd, pose, goal)]
 
     def _events(self, tick: int, ns: int, cmd, pose, goal) -> list:

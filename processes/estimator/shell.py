@@ -130,9 +130,8 @@ class Shell:
             log.error("EKF reset at tick %d: %s", tick, report.reset)
 
     def _log(self, states: dict) -> None:
-        pts = [[x[0], x[1], 0.05] for x, _ in states.values()]
-        self.ctx.rerun.points("world/estimates", pts, radii=0.05, labels=list(states),
-                              colors=[[40, 200, 40], [40, 120, 255], [200, 40, 200]])
+        for mode, (x, _) in states.items():
+            self.ctx.rerun.trail(mode, x[0], x[1])
         self.ctx.rerun.scalars("metrics/ekf/gyro_bias", [self.core.bias_radps()])
 
 

@@ -12,8 +12,8 @@ Each scan is fitted to the map before it is inserted; map_odom (TransformStamped
 the correction that takes the estimate to the fitted pose, which the planner and controller drive
 by in a "+map" mode (common/drive_pose.py), so the estimate's drift over a long route does not
 steer the robot; in a blind mode they drive by the estimate itself and the map is still fitted.
-Rerun: map/occupancy and map/costmap images with the scan's hits over them, at 2 Hz (whole-grid
-images are costly; every map and costmap is in the MCAP).
+Rerun: the map and the costmap as pictures on the floor of the top-down view (world/map,
+world/costmap), at 2 Hz (whole-grid pictures are costly; every map and costmap is in the MCAP).
 """
 
 from __future__ import annotations
@@ -21,24 +21,21 @@ from __future__ import annotations
 import numpy as np
 
 from zenav.common.errors import MessageRejected
-from zenav.common.geometry import lidar_pose, transform_points
+from zenav.common.geometry import lidar_pose
 from zenav.common.grid import GridSpec
 from zenav.common.protocol import messages
 from zenav.common.protocol.clock import tick_to_ns
 from zenav.common.protocol.topics import MAP_IMAGE_EVERY_TICKS, drive_estimate
+from zenav.common.recording.blueprint import COSTMAP, MAP
 from zenav.processes.mapper.core import MapperCore, height_band
+
+COSTMAP_Z_M = 0.01  # [m] the costmap's layer just above the map's, so either shows when alone
 
 
 def grid_image(values: np.ndarray) -> np.ndarray:
     """uint8 (H, W) picture of a map or costmap, north up: unknown grey, free white, cost darker."""
     img = np.where(values < 0, 160, 255 - (values.astype(np.int16) * 255) // 100).astype(np.uint8)
     return img[::-1]
-
-
-def image_pixels(grid: GridSpec, xy: np.ndarray) -> np.ndarray:
-    """(N, 2) world [m] -> (N, 2) pixel coordinates (x right, y down) of grid_image's picture."""
-    c = grid.to_cell_float(xy)
-    return np.column_stack((c[:, 0], grid.height - c[:, 1]))
 
 
 class Shell:
@@ -66,7 +63,6 @@ class Shell:
         # longer half of a scan's work
         yield "map_odom", messages.transform_stamped(ns, *self.core.map_from_odom)
         self.core.insert(sweep)
-        world_from_lidar = sweep.pose
         if inputs.get("points") is not None:
             try:
                 self.core.update_points((x, y, yaw), messages.point_cloud_xyz(inputs["points"]),
@@ -78,17 +74,12 @@ class Shell:
         yield "costmap", messages.occupancy_grid(ns, self.grid.resolution_m, origin, cost)
         yield "map", messages.occupancy_grid(ns, self.grid.resolution_m, origin, occ)
         if tick % MAP_IMAGE_EVERY_TICKS == 0:
-            self._log(occ, cost, world_from_lidar, angles, ranges, float(scan.range_max))
+            self._log(occ, cost)
 
-    def _log(self, occ, cost, world_from_lidar, angles, ranges, range_max) -> None:
-        self.ctx.rerun.image("map/occupancy", grid_image(occ))
-        self.ctx.rerun.image("map/costmap", grid_image(cost))
-        hit = np.isfinite(ranges) & (ranges < range_max)
-        ends = transform_points(world_from_lidar, np.column_stack((ranges[hit] * np.cos(angles[hit]),
-                                                                   ranges[hit] * np.sin(angles[hit]))))
-        px = image_pixels(self.grid, ends)
-        self.ctx.rerun.points2d("map/occupancy/scan", px, radii=1.0, colors=(255, 40, 40))
-        self.ctx.rerun.points2d("map/costmap/scan", px, radii=1.0, colors=(255, 40, 40))
+    def _log(self, occ, cost) -> None:
+        g = self.grid
+        self.ctx.rerun.floor_image(MAP, grid_image(occ), g.origin_xy, g.resolution_m)
+        self.ctx.rerun.floor_image(COSTMAP, grid_image(cost), g.origin_xy, g.resolution_m, z=COSTMAP_Z_M)
 
 
 def main(argv=None) -> int:

@@ -89,11 +89,11 @@ class Shell:
         stats["failures"] += int(failed)
         (self.ctx.log.warning if failed else self.ctx.log.info)(line)
         self.ctx.rerun.text("logs/planner", line, "WARN" if failed else "INFO")
-        self.ctx.rerun.scalars("metrics/planning_time_s", [stats["planning_time_s"][-1]])
+        self.ctx.rerun.scalars("metrics/planner/query_time_s", [stats["planning_time_s"][-1]])
         if result.path is not None and not failed:
             xyz = np.column_stack((result.path[:, :2], np.full(len(result.path), 0.02)))
             self.ctx.rerun.path("world/plan", xyz)
-            self.ctx.rerun.scalars("metrics/plan_min_clearance_m", [float(result.path[:, 3].min())])
+            self.ctx.rerun.scalars("metrics/planner/plan_clearance_m", [float(result.path[:, 3].min())])
 
     def _message(self, tick: int, path: np.ndarray | None):
         """The Path of the current plan at `tick`: its poses are stamped with the tick the plan was

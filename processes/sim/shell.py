@@ -27,8 +27,8 @@ from zenav.common.geometry import lidar_pose
 from zenav.common.protocol import messages
 from zenav.common.protocol.clock import DT_S, tick_to_ns
 from zenav.common.protocol.codec import TYPES, decode
-from zenav.common.protocol.topics import (CLOCK_HZ, POSE_EVERY_TICKS, PROCESSES, SCAN_PERIOD, SUPERVISOR, TOPICS,
-                                          inputs_of, published_by)
+from zenav.common.protocol.topics import (CLOCK_HZ, LIVE_EVERY_TICKS, POSE_EVERY_TICKS, PROCESSES,
+                                          SCAN_PERIOD, SUPERVISOR, TOPICS, inputs_of, published_by)
 from zenav.common.runtime.barrier import READY_PREFIX, mesh_barrier, wait_for_tokens
 from zenav.common.runtime.inbox import Inbox
 from zenav.common.runtime.loop import Context, open_context, write_stats
@@ -51,12 +51,17 @@ def _log_world(rerun, core: SimCore) -> None:
     r = core.scenario.robot
     rerun.boxes("world/robot/body", [[0, 0, r.height_m / 2]],
                 [[r.length_m / 2, r.width_m / 2, r.height_m / 2]], colors=[[230, 140, 25]], static=True)
+    # the footprint's heading, drawn on top so the top-down view shows which way the robot faces
+    rerun.arrow("world/robot/heading", [0, 0, r.height_m + 0.01], [r.length_m / 2 + 0.15, 0, 0],
+                (255, 255, 255), static=True)
 
 
 def _log_tick(rerun, core: SimCore, frame: Frame) -> None:
     x, y, yaw = frame.ground_truth[:3]
     if frame.tick % POSE_EVERY_TICKS == 0:
         rerun.pose("world/robot", x, y, yaw)
+    if frame.tick % LIVE_EVERY_TICKS == 0:
+        rerun.trail("ground_truth", x, y, radius=0.05)
     if frame.scan is not None:
         hit = np.isfinite(frame.scan)
         a = core.scan_angles[hit] + yaw

@@ -1,14 +1,15 @@
-"""processes/mapper/shell.py: the pixels of the map pictures logged to Rerun."""
+"""processes/mapper/shell.py: the map pictures laid on the floor of the top-down view."""
 
 import numpy as np
 
-from zenav.common.grid import GridSpec
-from zenav.processes.mapper.shell import image_pixels
+from zenav.processes.mapper.shell import grid_image
 
 
-def test_image_pixels_put_a_world_point_on_its_cell_in_the_north_up_picture():
-    g = GridSpec(0.05, (-0.5, -0.5), 300, 200)
-    px = image_pixels(g, np.array([[-0.5, -0.5], [1.02, 2.02]]))
-    assert px[0].tolist() == [0.0, 200.0]  # south-west corner: left, bottom
-    col, row = g.to_cell(np.array([[1.02, 2.02]]))[0]
-    assert int(px[1, 0]) == col and int(px[1, 1]) == g.height - 1 - row
+def test_grid_image_is_north_up_with_unknown_grey_free_white_occupied_black():
+    values = np.full((2, 3), -1, dtype=np.int8)  # row 0 is the grid's south row
+    values[0, 0], values[1, 2] = 0, 100
+    img = grid_image(values)
+    assert img.shape == (2, 3) and img.dtype == np.uint8
+    assert img[1, 0] == 255  # the south-west free cell is the picture's bottom-left pixel
+    assert img[0, 2] == 0  # the north-east occupied cell its top-right one
+    assert img[0, 0] == 160  # unknown
