@@ -24,7 +24,8 @@ def mcap_is_complete(path: Path) -> bool:
 
 def recover_mcap(path: Path) -> int:
     """Rewrite an unfinished MCAP (its writer was killed) from every record that made it to disk;
-    returns the number of messages kept. The original is kept beside it as `<name>.partial`."""
+    returns the number of messages kept. The original is kept beside it as `<name>.partial`.
+    OSError when the rewrite does not fit on the disk: the original is then left as it was."""
     from mcap.records import Channel, Message, Schema
     from mcap.stream_reader import StreamReader
 
@@ -45,6 +46,17 @@ def recover_mcap(path: Path) -> int:
             pass
     partial = path.with_suffix(".partial")
     path.rename(partial)
+    try:
+        kept = _rewrite(path, schemas, channels, messages)
+    except OSError:
+        path.unlink(missing_ok=True)
+        partial.rename(path)
+        raise
+    return kept
+
+
+def _rewrite(path: Path, schemas: dict, channels: dict, messages: list) -> int:
+    """A new MCAP at `path` of the records read back; the number of messages written."""
     with open(path, "wb") as f:
         w = Writer(f, compression=CompressionType.ZSTD)
         w.start(profile="ros2", library="zenav (recovered)")

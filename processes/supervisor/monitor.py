@@ -133,9 +133,20 @@ def progress_line(gt: tuple[int, np.ndarray], goal_xy: tuple[float, float], now:
             f"  {t / (now - wall0):5.1f}x real time")
 
 
-def died_at_start(procs, log) -> bool:
-    """True (and logged) when one of the local processes exited before the run started."""
-    dead = [n for n, p in procs.items() if p.poll() is not None]
-    if dead:
-        log.error("%s exited during start-up (see its .log in the run folder)", ", ".join(dead))
-    return bool(dead)
+def died_at_start(procs, restarts, log, now: float, last_line: Callable[[str], str]) -> bool:
+    """While the run starts: True (and logged) when it cannot start. A process that exited with an
+    error ends it, named with its error (`last_line(name)`: the last line of its log); one killed
+    by a signal is restarted like any other (`restarts`, see restart.py), the sim excepted.
+
+    now: the wall clock [s] (monotonic) restarts are timed by."""
+    errored = [n for n, p in procs.items() if n not in restarts.pending and p.poll() is not None
+               and p.returncode >= 0]
+    for name in errored:
+        log.error("%s exited during start-up (code %s): %s", name, procs[name].returncode,
+                  last_line(name) or "see its .log in the run folder")
+    if errored:
+        return True
+    if restarts.check_exits(now) is not None:
+        return True
+    restarts.respawn_due(now)
+    return False

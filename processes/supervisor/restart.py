@@ -8,6 +8,7 @@ on goal_pose, so a restarted planner or controller resumes there and not at the 
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable
 
 from zenav.processes.supervisor.run import goal_payload
@@ -27,7 +28,7 @@ class Restarts:
 
     def __init__(self, procs: dict, respawn: Callable, rejoined: Callable[[], None], log):
         self.procs, self.respawn, self.rejoined, self.log = procs, respawn, rejoined, log
-        self.count = {name: 0 for name in procs}
+        self.count: Counter[str] = Counter()  # restarts so far, per process
         self.pending: dict[str, float] = {}  # process -> wall time of its restart
         self.awaiting_ready: set[str] = set()
 

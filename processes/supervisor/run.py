@@ -104,8 +104,9 @@ def summary_lines(summary: dict, out: Path) -> list[str]:
     if end is not None:
         lines.append(f"ended at x {end[0]:.3f} m, y {end[1]:.3f} m (ground truth), "
                      f"{summary['end_to_goal_m']:.3f} m from the goal")
-    lines += _estimation_lines(summary)
-    lines += _path_lines(summary["path"])
+    if "path" in summary:  # not when the recordings could not be read back
+        lines += _estimation_lines(summary)
+        lines += _path_lines(summary["path"])
     return lines
 
 

@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 from zenav.common.errors import ZenavError
+from zenav.common.runtime.flags import OneLineParser
 from zenav.common.evaluation.metrics import read_tum
 from zenav.common.geometry import wrap_angle
 from zenav.common.protocol.topics import (DEFAULT_NAMESPACE, DRIVE_MODES, ESTIMATE_MODES, MAP_SUFFIX,
@@ -225,7 +226,7 @@ def compare_scenario(runs: dict[str, list[dict]]) -> dict:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="zenav compare", description=__doc__.split("\n")[0])
+    p = OneLineParser(prog="zenav compare", description=__doc__.split("\n")[0])
     p.add_argument("--scenario", default="default", help="built-in name or path to a .toml")
     p.add_argument("--seeds", type=int, default=1, help="runs per mode: the scenario's seed, +1, ...")
     p.add_argument("--out", type=Path, default=None, help="report folder (default recordings/compare-<scenario>)")

@@ -38,7 +38,7 @@ from zenav.common.protocol.clock import ns_to_tick
 from zenav.common.protocol.codec import decode
 from zenav.common.errors import CodecError, MessageRejected, ZenavError
 from zenav.common.runtime.barrier import READY_PREFIX
-from zenav.common.runtime.flags import parse_set
+from zenav.common.runtime.flags import OneLineParser, parse_set
 from zenav.common.runtime.spawn import free_port, process_command, start, stop_all
 from zenav.common.recording.compare import TopicReport, compare_topic, first_divergence, topic_hashes
 from zenav.common.recording.reader import load_run, read_run
@@ -54,7 +54,7 @@ STOP_GRACE_S = 10.0
 
 
 def replay_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="zenav replay", description=__doc__.split("\n")[0])
+    p = OneLineParser(prog="zenav replay", description=__doc__.split("\n")[0])
     p.add_argument("run", type=Path, nargs="?", help="a run folder (zenav run --out DIR)")
     p.add_argument("--process", action="append", choices=DOWNSTREAM, default=[],
                    help="a process to replay (repeatable; default: all downstream of the sim)")
@@ -356,7 +356,7 @@ def diff_runs(a_dir: Path, b_dir: Path, tol: float = 0.0) -> tuple[list[str], li
 
 
 def diff_main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="zenav diff", description="Two runs side by side.")
+    p = OneLineParser(prog="zenav diff", description="Two runs side by side.")
     p.add_argument("a", type=Path)
     p.add_argument("b", type=Path)
     p.add_argument("--tolerance", type=float, default=0.0)

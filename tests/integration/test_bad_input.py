@@ -23,12 +23,17 @@ from zenav.common.protocol import messages
 from zenav.common.protocol.clock import tick_to_ns
 from zenav.common.protocol.codec import decode, encode
 from zenav.common.recording.reader import read_mcap
-from zenav.common.protocol.topics import TOPICS
+from zenav.common.protocol.topics import DEFAULT_DRIVE, TOPICS, inputs_of
+from zenav.common.runtime.logs import RateLimitedLog
 from zenav.common.runtime.spawn import free_port
+from tests.integration.runs import pids_of
 from tests.samples import sample
 
 REPO = Path(__file__).resolve().parents[2]
 FAR_FUTURE_NS = tick_to_ns(10**9)
+PROCESSES = ("sim", "estimator", "mapper", "planner", "controller")
+LOG_EVERY_S = RateLimitedLog(None).every_s  # [s] at most one "dropped" line per topic this often
+FORGED_V_MPS = -0.8  # a late, well-formed copy of each cmd_vel: full speed backwards
 
 
 def non_finite_variants(msg, msgtype: str):
@@ -94,7 +99,7 @@ def test_bad_input_on_every_topic_is_dropped_and_the_run_carries_on(tmp_path):
                              "--quiet", "--listen", f"tcp/127.0.0.1:{port}"], cwd=REPO, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     stop = threading.Event()
-    sent = {"n": 0}
+    sent = {"n": 0, "rounds": 0}  # rounds: whole corpora sent while every process was up
 
     def fuzz() -> None:
         with Bus.open(connect=[f"tcp/127.0.0.1:{port}"], connect_timeout_s=60) as bus:
@@ -116,33 +121,98 @@ def test_bad_input_on_every_topic_is_dropped_and_the_run_carries_on(tmp_path):
                         sent["n"] += 1
                 time.sleep(0.1)
             while not stop.is_set():
+                up = len(pids_of(f"zenav.processes.({'|'.join(PROCESSES)}) .*{out}")) == len(PROCESSES)
                 for name, pub in pubs.items():
                     for _, raw in corpora[name]:
                         pub.put(raw)
                         sent["n"] += 1
+                if up and len(pids_of(f"zenav.processes.({'|'.join(PROCESSES)}) .*{out}")) == len(PROCESSES):
+                    sent["rounds"] += 1
                 stop.wait(1.0)
 
-    fuzzer = threading.Thread(target=fuzz, daemon=True)
-    fuzzer.start()
+    def forge() -> None:
+        """Right after each real cmd_vel, a well-formed copy for the same tick that would drive the
+        robot backwards: the first valid message per topic and tick wins, so it never does."""
+        import queue
+
+        copies: queue.Queue[bytes] = queue.Queue()
+
+        def on_cmd(raw: bytes) -> None:  # never blocks the bus: the copy goes out from this thread
+            try:  # the fuzzer's cmd_vel comes by too: only the controller's real ones are copied
+                msg = decode(raw, TOPICS["cmd_vel"].msgtype)
+                stamp = messages.stamp_ns(msg)
+            except Exception:  # noqa: BLE001
+                return
+            if not messages.non_finite_field(msg, TOPICS["cmd_vel"].msgtype) and stamp < tick_to_ns(10**5):
+                copies.put(encode(messages.twist_stamped(stamp, FORGED_V_MPS, 0.0), TOPICS["cmd_vel"].msgtype))
+
+        with Bus.open(connect=[f"tcp/127.0.0.1:{port}"], connect_timeout_s=60) as bus:
+            pub = bus.publisher("cmd_vel")
+            bus.subscribe("cmd_vel", on_cmd)
+            while not stop.is_set():
+                try:
+                    pub.put(copies.get(timeout=0.1))
+                except queue.Empty:
+                    continue
+                sent["forged"] = sent.get("forged", 0) + 1
+
+    threads = [threading.Thread(target=fuzz, daemon=True), threading.Thread(target=forge, daemon=True)]
+    for t in threads:
+        t.start()
     try:
         stdout, stderr = proc.communicate(timeout=600)
     finally:
         stop.set()
-        fuzzer.join(10)
+        for t in threads:
+            t.join(10)
     assert sent["n"] > 1000
     assert proc.returncode == 0, stdout + stderr
     assert "exited" not in stderr and "restart" not in stderr, stderr  # nobody crashed
     summary = json.loads((out / "summary.json").read_text())
     assert summary["reached_goal"] and summary["collisions"] == 0
     stats = summary["process_stats"]
-    for name in ("sim", "estimator", "mapper", "planner", "controller"):
-        assert sum(stats[name]["dropped"].values()) > 0, (name, stats[name])
+    assert sent["rounds"] >= 3, sent
+    for name in PROCESSES:
+        dropped = stats[name]["dropped"]
+        assert json.loads((out / f"{name}.stats.json").read_text())["dropped"] == dropped
+        # counted per topic: at least the empty payload and every non-finite variant of each round
+        # (garbage that happens to decode, stamps from the past and re-sends are not all counted)
+        for topic in sorted({i.topic for i in inputs_of(name, DEFAULT_DRIVE)}):
+            always_bad = 1 + sum(label.startswith("non-finite") for label, _ in corpus(topic, 0))
+            floor = (sent["rounds"] - 1) * always_bad
+            assert dropped.get(topic, 0) >= floor, (name, topic, dropped, floor)
+        assert_rate_limited(out / f"{name}.log", dropped)
+    # the forged copies never won: ground truth never went backwards
+    assert sent.get("forged", 0) > 100, sent
+    v = np.array([messages.odometry_state(decode(raw, msgtype))[3] for topic, msgtype, _, raw
+                  in read_mcap(out / "sim.mcap") if topic.endswith("/ground_truth/odom")])
+    assert v.min() > -0.05, f"a forged cmd_vel drove the robot backwards ({v.min():.2f} m/s)"
     for path in out.glob("*.mcap"):  # nothing bad made it into a recording
         for _, msgtype, _, raw in read_mcap(path):
             assert messages.non_finite_field(decode(raw, msgtype), msgtype) is None or \
                 msgtype == "sensor_msgs/msg/LaserScan"
     est = np.loadtxt(out / "trajectories" / "ekf.tum", ndmin=2)
     assert np.all(np.isfinite(est))
+
+
+def assert_rate_limited(log: Path, dropped: dict[str, int]) -> None:
+    """At most one "dropped <topic>" line per LOG_EVERY_S per topic (by the log's whole-second
+    stamps), many drops behind each line."""
+    import datetime as dt
+
+    def seconds(line: str) -> int:
+        t = dt.datetime.strptime(line[:8], "%H:%M:%S")
+        return t.hour * 3600 + t.minute * 60 + t.second
+
+    lines = log.read_text(errors="replace").splitlines()
+    stamped = [ln for ln in lines if ln[:2].isdigit()]
+    span = seconds(stamped[-1]) - seconds(stamped[0])
+    for topic, count in dropped.items():
+        at = [seconds(ln) for ln in lines if f" dropped {topic} (" in ln]
+        assert at, (log.name, topic)
+        # whole-second stamps: two lines LOG_EVERY_S apart can print as one second less
+        assert all(b - a >= LOG_EVERY_S - 1 for a, b in zip(at, at[1:])), (log.name, topic, at)
+        assert len(at) <= span / LOG_EVERY_S + 2 and (count < 20 or len(at) < count / 5), (topic, len(at), count)
 
 
 def test_the_corpus_covers_every_float_field_with_nan_and_inf():

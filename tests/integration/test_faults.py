@@ -1,54 +1,98 @@
-"""Faults injected into real runs: a killed process is restarted and rejoins, a killed supervisor
-leaves nothing running and a readable recording, bad configuration exits 2 with one line."""
+"""Processes killed in real runs: one downstream of the sim is restarted and rejoins, also after
+the first of several goals; one that keeps crashing ends the run; the sim's death ends it cleanly;
+a killed supervisor leaves nothing running. Each checks the killed process's recordings mended."""
 
 from __future__ import annotations
 
 import json
 import os
 import signal
-import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
+from zenav.common.protocol import messages
+from zenav.common.protocol.codec import decode
+from zenav.common.protocol.topics import TOPICS, published_by
 from zenav.common.recording.reader import read_mcap
-from zenav.common.recording.recovery import mcap_is_complete
-from tests.integration.runs import pids_of, sigkill_the, wait_for_line
+from zenav.common.recording.recovery import mcap_is_complete, recover_mcap, recover_rrd
+from zenav.common.runtime.bus import Bus
+from zenav.common.runtime.spawn import free_port
+from tests.integration.runs import no_run_left_behind  # noqa: F401 - a fixture, autouse
+from tests.integration.runs import (DOWNSTREAM, AliveWatch, assert_recordings_whole, messages_on_disk,
+                                    pids_of, rrd_verifies, sigkill_the, start_run, wait_for_line,
+                                    wait_for_new_pid)
 
-REPO = Path(__file__).resolve().parents[2]
-ENV = dict(os.environ, RERUN_ANALYTICS="0")
+SEEN_WITHIN_S = 0.5  # [s] wall: a SIGKILLed process's liveliness token is gone ("seen in ms")
+FIRST_BACKOFF_S = 0.5  # [s] the restart policy's first back-off (restart.py RESTART_BACKOFF_S)
+RESPAWN_SLACK_S = 1.0  # [s] wall beyond the back-off for the supervisor's loop and process start
 
 
-def start_run(out: Path, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "zenav.processes.supervisor", "run", "--out", str(out),
-                             "--quiet", *extra], cwd=REPO, env=ENV, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+def assert_mended(out: Path, name: str, summary: dict) -> None:
+    """The killed instance's MCAP rewritten from what reached the disk (the original kept as
+    `<name>.partial`, every message of it kept) and its .rrd given a footer (`<name>.partial.rrd`)."""
+    assert f"{name}.mcap" in summary["recovered_recordings"], summary["recovered_recordings"]
+    partial = out / f"{name}.partial"
+    assert partial.exists() and not mcap_is_complete(partial)
+    kept = sum(1 for _ in read_mcap(out / f"{name}.mcap"))
+    assert kept == messages_on_disk(partial) > 0
+    if f"{name}.rrd" in summary["recovered_recordings"]:
+        assert (out / f"{name}.partial.rrd").exists()
+    assert rrd_verifies(out / f"{name}.rrd")
 
 
-def test_a_killed_estimator_is_restarted_and_the_run_reaches_the_goal(tmp_path):
-    out = tmp_path / "kill_estimator"
-    proc = start_run(out)
-    assert wait_for_line(out / "sim.log", "all processes ready", 120), "the run did not start"
-    time.sleep(4.0)  # well into the drive
-    sigkill_the("estimator", out)
-    stdout, stderr = proc.communicate(timeout=400)
-    assert "estimator vanished" in stderr and "restart 1/3" in stderr, stderr
-    assert proc.returncode == 0, stdout + stderr
+@pytest.mark.parametrize("name", DOWNSTREAM)
+def test_a_killed_downstream_process_is_seen_restarted_and_rejoins_and_the_run_arrives(tmp_path, name):
+    out = tmp_path / f"kill_{name}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    proc = start_run(out, "--listen", endpoint)
+    pattern = f"zenav.processes.{name} .*{out}"
+    try:
+        assert wait_for_line(out / "sim.log", "all processes ready", 120), "the run did not start"
+        with Bus.open(connect=[endpoint]) as bus:
+            alive = AliveWatch(bus)
+            time.sleep(4.0)  # well into the drive
+            old = set(pids_of(pattern))
+            sigkill_the(name, out)
+            killed_at = time.monotonic()
+            new_pid = wait_for_new_pid(pattern, old, 10.0)
+            respawned_at = time.monotonic()
+            time.sleep(0.2)
+            gone_at = alive.gone_at(name, killed_at - 0.1)
+        stdout, stderr = proc.communicate(timeout=400)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert gone_at is not None and gone_at - killed_at < SEEN_WITHIN_S, (gone_at, killed_at)
+    assert new_pid is not None, "no restart"
+    assert FIRST_BACKOFF_S <= respawned_at - killed_at < FIRST_BACKOFF_S + RESPAWN_SLACK_S
+    assert f"{name} vanished" in stderr and f"restart 1/3 in {FIRST_BACKOFF_S:.1f} s" in stderr, stderr
+    assert f"{name} rejoined; goal re-sent" in stderr, stderr
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["reached_goal"] and summary["collisions"] == 0
-    # it resumed in its old frame (from its checkpoint), so the map correction still fits the estimate
-    assert "resumed every estimate from the checkpoint" in (out / "estimator.log").read_text()
-    assert (out / "estimator.1.mcap").exists()
-    # the killed instance's recording was recovered and every MCAP is whole and decodable
-    assert "estimator.mcap" in summary["recovered_recordings"]
-    for path in out.glob("*.mcap"):
-        assert mcap_is_complete(path), path
-        assert sum(1 for _ in read_mcap(path)) > 0, path
-    est = np.loadtxt(out / "trajectories" / "ekf.tum", ndmin=2)
-    assert np.all(np.isfinite(est))
+    assert summary["outcome"] == "arrived" and summary["collisions"] == 0, stdout + stderr
+    # the restarted instance rejoined at the current tick: it published what the process owns from
+    # where the killed one stopped on, not from the start
+    own = tuple(f"/{t.name}" for t in published_by(name))
+    stamps = {stem: [log_ns for topic, _, log_ns, _ in read_mcap(out / f"{stem}.mcap") if topic.endswith(own)]
+              for stem in (name, f"{name}.1")}
+    assert stamps[name] and stamps[f"{name}.1"], {k: len(v) for k, v in stamps.items()}
+    assert min(stamps[f"{name}.1"]) >= max(stamps[name]) - 1e9  # within a second of sim time
+    if name == "estimator":  # in its old frame, so the map correction still fits the estimate
+        assert "resumed every estimate from the checkpoint" in (out / "estimator.log").read_text()
+        assert np.all(np.isfinite(np.loadtxt(out / "trajectories" / "ekf.tum", ndmin=2)))
+    if name == "planner":  # the restarted planner planned afresh: the planner replans
+        queries = json.loads((out / "planner.1.stats.json").read_text())["queries"]
+        assert queries and queries[0]["reason"] == "no plan" and queries[0]["status"] == "replanned"
+    assert_mended(out, name, summary)
+    assert_recordings_whole(out)
+    if name == "mapper" and not summary["reached_goal"]:
+        # a restarted mapper starts a new map, and its map_odom with it: the drive estimate falls
+        # back onto the EKF's drift, so the controller's arrival can be off the goal (ground truth)
+        pytest.xfail(f"mapper restarted without its map: ended {summary['end_to_goal_m']:.2f} m off the goal")
+    assert summary["reached_goal"] and proc.returncode == 0, stdout + stderr
 
 
 TWO_GOALS = """
@@ -74,26 +118,78 @@ height_m = 1.0
 """
 
 
-def test_a_controller_killed_after_the_first_goal_resumes_at_the_second(tmp_path):
+@pytest.mark.parametrize("name", ["planner", "controller"])
+def test_a_process_killed_after_the_first_goal_resumes_at_the_second(tmp_path, name):
     scenario = tmp_path / "two_goals.toml"
     scenario.write_text(TWO_GOALS)
-    out = tmp_path / "kill_controller"
+    out = tmp_path / f"kill_{name}"
     proc = start_run(out, "--scenario", str(scenario))
     assert wait_for_line(out / "controller.log", "on to goal 2 of 2", 180), "the first goal was not passed"
     time.sleep(1.0)  # on past the first goal's waypoint radius: a restart at goal 1 would turn back
-    sigkill_the("controller", out)
+    sigkill_the(name, out)
     stdout, stderr = proc.communicate(timeout=400)
     assert "restart 1/3" in stderr and "goal_pose re-sent: goal 2 of 2" in stderr, stderr
     assert proc.returncode == 0, stdout + stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["reached_goal"] and summary["collisions"] == 0 and summary["goals_visited"] == 2
-    # the restarted controller drove on to the second goal, not back to the first
+    # the robot drove on to the second goal, never back towards the first
     gt = np.loadtxt(out / "trajectories" / "ground_truth.tum", ndmin=2)
-    after = gt[gt[:, 1] > 5.5]
-    assert len(after) and np.all(np.diff(gt[np.argmax(gt[:, 1] > 5.5):, 1]) > -0.02)
+    assert np.any(gt[:, 1] > 5.5) and np.all(np.diff(gt[np.argmax(gt[:, 1] > 5.5):, 1]) > -0.02)
     waypoints = [e for e in summary["events"] if e["kind"] == "waypoint"]
-    # the first instance announced goal 2, and the restarted one resumed there (and says so)
+    # the first controller announced goal 2; a restarted one resumed there
     assert waypoints and all(e["index"] == 1 for e in waypoints)
+    if name == "planner":  # every plan of the restarted planner ends at the second goal
+        ends = [messages.path_xyyaw(decode(raw, TOPICS["plan"].msgtype))[-1, :2]
+                for topic, _, _, raw in read_mcap(out / "planner.1.mcap") if topic.endswith("/plan")
+                and len(messages.path_xyyaw(decode(raw, TOPICS["plan"].msgtype)))]
+        assert ends and np.allclose(ends, [9.5, 2.0], atol=0.3), ends[:3]
+    assert_mended(out, name, summary)
+
+
+def test_a_process_that_keeps_crashing_ends_the_run_with_a_clear_reason(tmp_path):
+    out = tmp_path / "crash_loop"
+    proc = start_run(out)
+    try:
+        assert wait_for_line(out / "sim.log", "all processes ready", 120), "the run did not start"
+        killed: set[int] = set()
+        deadline = time.monotonic() + 300
+        while proc.poll() is None and time.monotonic() < deadline:
+            for pid in pids_of(f"zenav.processes.planner .*{out}"):
+                if pid not in killed:
+                    killed.add(pid)
+                    os.kill(pid, signal.SIGKILL)
+            time.sleep(0.1)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert len(killed) == 4  # the first instance and its three restarts
+    assert proc.returncode == 1
+    assert "planner crashed 4 times" in stderr and "giving up" in stderr, stderr
+    for delay in ("0.5", "1.0", "2.0"):  # the back-off doubles
+        assert f"in {delay} s" in stderr, stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == "planner crashed repeatedly" and summary["interrupted"] is True
+    assert summary["reached_goal"] is False
+
+
+def test_the_sim_dying_ends_the_run_with_sim_crashed_and_whole_recordings(tmp_path):
+    out = tmp_path / "kill_sim"
+    proc = start_run(out)
+    assert wait_for_line(out / "sim.log", "all processes ready", 120), "the run did not start"
+    time.sleep(3.0)
+    sigkill_the("sim", out)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 1, stdout + stderr
+    assert "sim exited (code -9): the run cannot go on without it" in stderr, stderr
+    assert "restart" not in stderr and "killed" not in stderr, stderr  # the others stopped on SIGINT
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == "sim crashed" and summary["reached_goal"] is False
+    assert summary["sim_time_s"] > 1.0  # what the sim recorded before it died was read back
+    assert not pids_of(f"zenav.processes.* .*{out}"), "processes outlived the run"
+    assert_mended(out, "sim", summary)
+    assert_recordings_whole(out)
 
 
 def test_a_killed_supervisor_leaves_nothing_running_and_says_interrupted(tmp_path):
@@ -101,7 +197,7 @@ def test_a_killed_supervisor_leaves_nothing_running_and_says_interrupted(tmp_pat
     proc = start_run(out)
     assert wait_for_line(out / "sim.log", "all processes ready", 120), "the run did not start"
     time.sleep(2.0)
-    children = [p for p in pids_of(f"processes\\.(sim|estimator|mapper|planner|controller) .*{out}")]
+    children = pids_of(f"processes\\.(sim|estimator|mapper|planner|controller) .*{out}")
     assert len(children) == 5
     proc.send_signal(signal.SIGKILL)
     proc.communicate(timeout=30)
@@ -111,61 +207,13 @@ def test_a_killed_supervisor_leaves_nothing_running_and_says_interrupted(tmp_pat
     assert not [p for p in children if Path(f"/proc/{p}").exists()], "children outlived the supervisor"
     summary = json.loads((out / "summary.json").read_text())
     assert summary["interrupted"] is True and summary["outcome"] == "running"
-    # the children were told (SIGINT on their parent's death) and finished their recordings
+    # the children were told (SIGINT on their parent's death) and finished their MCAP and .rrd
+    own = ("supervisor.mcap", "supervisor.rrd")
+    assert_recordings_whole(out, skip=own)
     for name in ("sim", "estimator", "mapper", "planner", "controller"):
-        assert mcap_is_complete(out / f"{name}.mcap"), name
-
-
-def _run_exit(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "zenav.processes.supervisor", *args], cwd=REPO, env=ENV,
-                          capture_output=True, text=True, timeout=timeout)
-
-
-def _one_line(stderr: str) -> str:
-    lines = [ln for ln in stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1, stderr
-    return lines[0]
-
-
-def test_a_port_in_use_exits_2_with_one_line(tmp_path):
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        s.listen()
-        port = s.getsockname()[1]
-        result = _run_exit("run", "--out", str(tmp_path / "r"), "--listen", f"tcp/127.0.0.1:{port}")
-    assert result.returncode == 2
-    assert "cannot open zenoh session" in _one_line(result.stderr)
-
-
-def test_an_unwritable_output_folder_exits_2_with_one_line():
-    result = _run_exit("run", "--out", "/proc/zenav-cannot-write-here")
-    assert result.returncode == 2
-    assert "zenav run:" in _one_line(result.stderr)
-
-
-def test_an_unreachable_endpoint_exits_2_with_one_line():
-    result = _run_exit("process", "estimator", "--connect", "tcp/127.0.0.1:1")
-    assert result.returncode == 2
-    assert "no zenoh peer answered at tcp/127.0.0.1:1" in _one_line(result.stderr)
-    assert not pids_of("zenav.processes.estimator --connect tcp/127.0.0.1:1")
-
-
-def test_a_process_that_keeps_crashing_ends_the_run_with_a_clear_reason(tmp_path):
-    out = tmp_path / "crash_loop"
-    proc = start_run(out)
-    assert wait_for_line(out / "sim.log", "all processes ready", 120), "the run did not start"
-    killed: set[int] = set()
-    deadline = time.monotonic() + 300
-    while proc.poll() is None and time.monotonic() < deadline:
-        for pid in pids_of(f"zenav.processes.planner .*{out}"):
-            if pid not in killed:
-                killed.add(pid)
-                os.kill(pid, signal.SIGKILL)
-        time.sleep(0.1)
-    stdout, stderr = proc.communicate(timeout=120)
-    assert len(killed) == 4  # the first instance and its three restarts
-    assert proc.returncode == 1
-    assert "planner crashed 4 times" in stderr and "giving up" in stderr, stderr
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["outcome"] == "planner crashed repeatedly" and summary["interrupted"] is True
-    assert summary["reached_goal"] is False
+        assert mcap_is_complete(out / f"{name}.mcap") and rrd_verifies(out / f"{name}.rrd"), name
+    # the supervisor's own were cut off; recovery mends them, keeping the originals
+    assert not mcap_is_complete(out / "supervisor.mcap")
+    assert recover_mcap(out / "supervisor.mcap") >= 1 and (out / "supervisor.partial").exists()
+    assert recover_rrd(out / "supervisor.rrd") and (out / "supervisor.partial.rrd").exists()
+    assert rrd_verifies(out / "supervisor.rrd")

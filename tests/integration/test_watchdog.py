@@ -36,12 +36,9 @@ STOPPED_MPS = 0.02  # [m/s] ground-truth speed taken as standing still
 STOP_SLACK_TICKS = 10
 # Deceleration is measured as a central difference of ground-truth (signed, forward) speed over
 # DECEL_HALF_WINDOW ticks each side (5 ticks, 83 ms): one-tick differences carry the chassis' pitch
-# on its soft contacts (a one-tick peak ~1.4x the five-tick one). DECEL_TOL_MPS2, 10 % of the
-# 2 m/s^2 limit: the same pitch transient at the onset of braking, which varies a few percent with
-# the robot's turn and speed at the kill (the pure core gives 2.00 m/s^2 for the watchdog's ramp;
-# the old ramp at the full limit measured 3.0, a step to zero ~48).
+# on its soft contacts (a one-tick peak ~1.4x the five-tick one). It must stay within the limit
+# itself, no tolerance: the watchdog brakes at WATCHDOG_DECEL_SHARE of it to leave room for that pitch.
 DECEL_HALF_WINDOW = 2
-DECEL_TOL_MPS2 = 0.2
 
 
 class Tap:
@@ -141,7 +138,7 @@ def test_the_watchdog_stops_the_robot_within_the_decel_limit_when_the_controller
     print(f"watchdog: last cmd_vel tick {last_cmd}, v {v_brake:.3f} m/s, stopped after {stop_ticks} ticks "
           f"({stop_ticks * DT_S:.3f} s, bound {bound_ticks * DT_S:.3f} s) and {stop_m:.3f} m; peak decel "
           f"{peak:.3f} m/s^2 (limit {robot.max_linear_decel_mps2}); restart's first cmd_vel tick {restarted[0]}")
-    assert peak <= robot.max_linear_decel_mps2 + DECEL_TOL_MPS2, f"braked at {peak:.2f} m/s^2"
+    assert peak <= robot.max_linear_decel_mps2, f"braked at {peak:.2f} m/s^2"
     assert peak >= 0.9 * watchdog_decel, f"the watchdog hardly braked ({peak:.2f} m/s^2)"
 
     summary = json.loads((out / "summary.json").read_text())

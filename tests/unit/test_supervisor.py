@@ -13,7 +13,7 @@ from zenav.common.protocol import messages
 from zenav.common.protocol.codec import encode
 from zenav.common.protocol.topics import PROCESSES, TOPICS
 from zenav.common.runtime.spawn import process_command
-from zenav.processes.supervisor.monitor import Monitor
+from zenav.processes.supervisor.monitor import Monitor, died_at_start
 from zenav.processes.supervisor.restart import MAX_RESTARTS, Restarts
 from zenav.processes.supervisor.run import connect_endpoint, split_processes
 
@@ -132,5 +132,30 @@ def test_a_spawned_process_gets_every_flag_of_the_run():
                           ["a.b=1"], instance=2, seed=7, realtime=True, no_record=True)
     assert cmd[:3] == [sys.executable, "-m", "zenav.processes.mapper"]
     assert " ".join(cmd[3:]) == ("--scenario s.toml --connect tcp/127.0.0.1:1 --drive-with ekf --out /out "
-                                 "--recording-id rid --namespace carter --instance 2 --set a.b=1 --seed 7 "
-                                 "--realtime --no-record")
+                                 "--recording-id rid --namespace carter --instance 2 --domain-id 0 --set a.b=1 "
+                                 "--seed 7 --realtime --no-record")
+    ros = process_command("sim", "s.toml", "tcp/127.0.0.1:1", "ekf", "/out", "rid", "carter", domain_id=3,
+                          ros2="tcp/localhost:7447")
+    assert ros[ros.index("--domain-id") + 1] == "3" and ros[ros.index("--ros2") + 1] == "tcp/localhost:7447"
+
+
+def test_a_signal_death_during_start_up_is_restarted_and_an_error_exit_ends_the_run():
+    procs = {"sim": FakeProc(), "planner": FakeProc(-9), "mapper": FakeProc()}
+    restarts, spawned, _ = restarts_for(procs)
+    last_line = {"mapper": "OSError: [Errno 28] No space left on device"}.get
+    assert not died_at_start(procs, restarts, LOG, 10.0, last_line)  # SIGKILLed: a restart is due
+    assert not died_at_start(procs, restarts, LOG, 10.5, last_line)
+    assert spawned == [("planner", 1)] and procs["planner"].poll() is None
+    procs["mapper"].returncode = 1  # an error exit: the run cannot start
+    assert died_at_start(procs, restarts, LOG, 11.0, last_line)
+    procs["mapper"].returncode, procs["sim"].returncode = None, -9  # the physics cannot be re-joined
+    assert died_at_start(procs, restarts, LOG, 12.0, last_line)
+
+
+def test_an_error_exit_during_start_up_is_named_with_its_last_log_line(caplog):
+    procs = {"mapper": FakeProc(1)}
+    restarts, spawned, _ = restarts_for(procs)
+    with caplog.at_level(logging.ERROR, logger=LOG.name):
+        assert died_at_start(procs, restarts, LOG, 0.0, lambda name: "OSError: disk full")
+    assert "mapper exited during start-up (code 1): OSError: disk full" in caplog.text
+    assert not spawned

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from zenav.common.runtime.flags import OneLineParser
 from zenav.processes.tools.bench import cores
 from zenav.processes.tools.bench.hops import HOP_NAMESPACES, EchoPeer, echo_main
 from zenav.processes.tools.bench.pipeline import pipeline_block, realtime_soak, run_pipeline
@@ -106,7 +107,7 @@ def _progress(t0: float):
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="zenav bench", description="Benchmark the pipeline on this machine.")
+    p = OneLineParser(prog="zenav bench", description="Benchmark the pipeline on this machine.")
     p.add_argument("--out", type=Path, default=Path("bench.json"), help="JSON output (default bench.json)")
     p.add_argument("--quick", action="store_true", help="fewer samples, one pipeline run each, no soak")
     p.add_argument("--repeats", type=int, default=3, help="repeats of the cheap measurements (default 3)")

@@ -1,0 +1,59 @@
+"""The disk fills mid-run: `--out` on a 3 MB tmpfs (a default run records ~7.5 MB). The run goes on
+and ends cleanly, the supervisor says which recording stopped where, and every file it kept under
+a recording's own name reads (MCAP readers; `rerun rrd verify`); what could not be closed is kept
+as `*.partial*`.
+
+Needs root (it mounts the tmpfs; CI runs as root)."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+
+from zenav.common.protocol.codec import decode
+from zenav.common.recording.reader import read_mcap
+from tests.integration.runs import no_run_left_behind  # noqa: F401 - a fixture, autouse
+from tests.integration.runs import pids_of, rrd_verifies, start_run
+
+TMPFS = "size=3m"
+PROCESSES = ("sim", "estimator", "mapper", "planner", "controller")
+
+
+def test_a_full_disk_stops_the_recordings_not_the_run(tmp_path):
+    assert os.geteuid() == 0, "this test mounts a tmpfs: run it as root (CI does)"
+    small = tmp_path / "small"
+    small.mkdir()
+    subprocess.run(["mount", "-t", "tmpfs", "-o", TMPFS, "tmpfs", str(small)], check=True)
+    try:
+        out = small / "run"
+        proc = start_run(out)
+        stdout, stderr = proc.communicate(timeout=400)
+        assert proc.returncode == 0, stdout + stderr
+        assert "Traceback" not in stdout + stderr, stderr
+        assert not pids_of(f"zenav.processes.* .*{out}"), "processes outlived the run"
+        assert "outcome: arrived   reached goal: True" in stdout, stdout  # what the supervisor heard
+        # which recording stopped where, each MCAP of a process before the run's end
+        stops = dict(re.findall(r"(\w+)\.mcap stopped at t=([\d.]+) s of the run's", stderr))
+        assert set(stops) == set(PROCESSES), stderr
+        end_s = float(re.search(r"of the run's ([\d.]+) s", stderr).group(1))
+        assert all(0 < float(t) < end_s - 1 for t in stops.values()), stops
+        # every file kept under its own name reads
+        for path in sorted(out.glob("*.mcap")):
+            n = 0
+            for _, msgtype, log_ns, raw in read_mcap(path):
+                decode(raw, msgtype)
+                n += 1
+            assert n > 0 or path.name == "supervisor.mcap", path
+        for path in sorted(out.glob("*.rrd")):
+            if not path.name.endswith(".partial.rrd"):
+                assert rrd_verifies(path), path
+        for path in sorted(out.glob("*.json")):
+            json.loads(path.read_text())
+        summary = json.loads((out / "summary.json").read_text())
+        cut = {c["recording"]: c["stopped_at_s"] for c in summary.get("recordings_cut_short", [])}
+        if summary["outcome"] != "running":  # summary.json itself fitted
+            assert set(cut) == {f"{n}.mcap" for n in PROCESSES}, summary
+    finally:
+        subprocess.run(["umount", "-l", str(small)], check=False)
