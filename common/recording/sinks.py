@@ -7,11 +7,13 @@ zenav.common.recording.reader's; mending an unfinished recording, .recovery's.
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import rerun as rr
 from mcap.writer import CompressionType, Writer
+from rerun import bindings
 
 from zenav.common.protocol.clock import tick_to_s
 from zenav.common.protocol.codec import schema_text
@@ -126,12 +128,15 @@ class RerunSink:
 
     def __init__(self, path: Path, recording_id: str, blueprint=None, viewer: str | None = None):
         self.rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
-        self.rec.save(str(path), default_blueprint=blueprint)
+        with _layout(blueprint) as storage:
+            bindings.save(path=str(path), default_blueprint=storage, recording=self.rec.to_native())
         self._streams = [self.rec]
         self.live = None
         if viewer:
             self.live = rr.RecordingStream(APP_ID, recording_id=recording_id)
-            self.live.connect_grpc(viewer, default_blueprint=blueprint)
+            with _layout(blueprint) as storage:
+                bindings.connect_grpc(url=viewer, default_blueprint=storage,
+                                      recording=self.live.to_native())
             self._streams.append(self.live)
         self._last_flush = time.monotonic()
         self.stopped: str | None = None  # why rerun's file writer gave up (the disk is full)
@@ -146,7 +151,7 @@ class RerunSink:
         for s in self._streams:
             s.log(entity, archetype, static=static)
         now = time.monotonic()
-        if now - self._last_flush > FLUSH_EVERY_S and self.stopped is None:
+        if now - self._last_flush > FLUSH_EVERY_S and self.stopped is None and self.rec is not None:
             self._last_flush = now
             try:
                 self.rec.flush()  # the file only: the live stream drains in the background
@@ -218,6 +223,12 @@ class RerunSink:
         self.log(entity, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
 
     def close(self) -> None:
+        """Finish the file (its footer) and the live stream, then let rerun free both: it keeps
+        every stream made from Python, disconnected, with its threads and what it was sent, until
+        told to drop those nobody holds, and a process that runs many recordings (the supervisor
+        called in-process, tests) would otherwise grow by each one."""
+        if self.rec is None:
+            return
         try:
             if self.stopped is None:
                 self.rec.flush()
@@ -230,6 +241,28 @@ class RerunSink:
             except RuntimeError:
                 pass  # the viewer went away: the file has everything
             self.live.disconnect()
+        self.rec = self.live = None
+        self._streams = []  # what is logged after close goes nowhere
+        bindings.flush_and_cleanup_orphaned_recordings()
+
+
+@contextmanager
+def _layout(blueprint):
+    """The layout as the in-memory blueprint a sink is opened with (what `save` and `connect_grpc`
+    build from `default_blueprint`), its stream disconnected once the sink has taken it. Left to
+    rerun, that stream's memory sink holds the stream itself, so it is never freed: two threads
+    and the layout per recording for the life of the process."""
+    if blueprint is None:
+        yield None
+        return
+    stream = rr.RecordingStream._from_native(bindings.new_blueprint(
+        application_id=APP_ID, make_default=False, make_thread_default=False, default_enabled=True))
+    try:
+        stream.set_time("blueprint", sequence=0)
+        blueprint.to_blueprint()._log_to_stream(stream)
+        yield stream.memory_recording().storage
+    finally:
+        stream.disconnect()
 
 
 class NullRerun:

@@ -83,6 +83,8 @@ class Bus:
         self.namespace = namespace
         self.node, self.domain_id = node, domain_id
         self._keep: list = []  # subscribers are undeclared when garbage-collected
+        # undeclared on close: a publisher dropped after its session closed stays allocated
+        self._publishers: list = []
         self._zid = str(session.zid())
         self._entities = 0  # entity ids within the node; the node itself is 0
         # zenav's health tokens: under the namespace (and the domain, when not the default one)
@@ -142,6 +144,7 @@ class Bus:
         pub = self.session.declare_publisher(
             self.wire_key(topic_name), congestion_control=zenoh.CongestionControl.BLOCK,
             priority=zenoh.Priority.REAL_TIME, express=True)
+        self._publishers.append(pub)
         return Publisher(pub, ros2.gid(self._endpoint(ros2.PUBLISHER, topic_name)))
 
     def subscribe(self, topic_name: str, callback: Callable[[bytes], None]) -> None:
@@ -183,6 +186,12 @@ class Bus:
         self._keep.append(sub)
 
     def close(self) -> None:
+        publishers, self._publishers = self._publishers, []
+        for pub in publishers:
+            try:
+                pub.undeclare()
+            except zenoh.ZError:
+                pass  # already gone with its session
         self._keep.clear()
         self.session.close()
 

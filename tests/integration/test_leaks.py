@@ -29,6 +29,17 @@ def rss_mib() -> float:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
+def native_threads() -> int:
+    """This process's threads, the native ones (zenoh's, rerun's) included."""
+    with open("/proc/self/status") as f:
+        return int(next(ln for ln in f if ln.startswith("Threads:")).split()[1])
+
+
+def shm_mapped_here() -> int:
+    with open("/proc/self/maps") as f:
+        return len({ln.split()[-1] for ln in f if "/dev/shm/" in ln})
+
+
 def shm_in_use() -> set[str]:
     """The /dev/shm files some process maps or holds open."""
     used = set()
@@ -65,7 +76,7 @@ def test_thirty_runs_leave_nothing_behind_and_memory_stays_flat(tmp_path, monkey
     monkeypatch.setenv("RERUN_ANALYTICS", "0")
     monkeypatch.setattr(tempfile, "tempdir", None)
     shm_before = set(os.listdir("/dev/shm"))
-    rss, socks = [], []
+    rss, socks, threads, shm_here = [], [], [], []
     for i in range(RUNS):
         out = tmp_path / f"run{i}"
         code = main(["--out", str(out), "--quiet", "--scenario", "default", "--set", "time_limit_s=3"])
@@ -74,7 +85,10 @@ def test_thirty_runs_leave_nothing_behind_and_memory_stays_flat(tmp_path, monkey
         assert not pids_of(f"zenav.processes.* .*{out}"), f"run {i} left processes"
         rss.append(rss_mib())
         socks.append(sockets())
-    print(f"rss MiB per run: {[round(r, 1) for r in rss]}; sockets: {socks}")
+        threads.append(native_threads())
+        shm_here.append(shm_mapped_here())
+    print(f"rss MiB per run: {[round(r, 1) for r in rss]}; sockets: {socks}; threads: {threads}; "
+          f"shared-memory segments mapped here: {shm_here}")
     assert not [p for p in Path(tmp).iterdir()], sorted(p.name for p in tmp.iterdir())
     # zenoh's shared-memory segments: a leak leaves at least one per run that nobody maps. zenoh
     # clears dead processes' segments itself, later, and on a shared machine other sessions' come
@@ -82,6 +96,9 @@ def test_thirty_runs_leave_nothing_behind_and_memory_stays_flat(tmp_path, monkey
     left = [n for n in set(os.listdir("/dev/shm")) - shm_before if f"/dev/shm/{n}" not in shm_in_use()]
     assert len(left) < RUNS, left
     assert max(socks) <= socks[0], socks  # no socket of a run outlives it
+    # a thread left per run (a recording stream's, a session's) adds one or more every run; pools
+    # that grow on demand add a few once
+    assert threads[-1] - threads[WARM_UP - 1] < RUNS - WARM_UP, threads
     after = np.array(rss[WARM_UP:])
     slope = float(np.polyfit(np.arange(len(after)), after, 1)[0])
     assert after[-1] - after[0] <= GROWTH_MIB and slope <= SLOPE_MIB_PER_RUN, (slope, rss)
