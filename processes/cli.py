@@ -14,6 +14,7 @@ from zenav.common.protocol.topics import PROCESSES
 USAGE = """usage: zenav COMMAND [flags]
   run        run a scenario end to end and record it (zenav run --help)
   scenarios  list the built-in scenarios
+  map        a run's final map as a map_server YAML + PGM: zenav map save RUN_DIR OUT.yaml
   process    run one process of the pipeline: zenav process NAME --connect tcp/HOST:PORT
   compare    the study's comparison of the three estimators, as a report
   sweep      many runs over scenarios, seeds, modes, grids and start/goal pairs, here or on Ray
@@ -25,6 +26,7 @@ USAGE = """usage: zenav COMMAND [flags]
 # name -> "module:function(argv)"
 COMMANDS = {"run": "zenav.processes.supervisor.shell:main",
             "scenarios": "zenav.processes.cli:scenarios_command",
+            "map": "zenav.processes.cli:map_command",
             "process": "zenav.processes.cli:process_command",
             "compare": "zenav.processes.tools.compare:main",
             "sweep": "zenav.processes.tools.sweep.cli:main",
@@ -86,3 +88,69 @@ def process_command(argv) -> int:
         print(f"zenav process: expected one of {', '.join(PROCESSES)}", file=sys.stderr)
         return 2
     return importlib.import_module(f"zenav.processes.{argv[0]}.shell").main(argv[1:])
+
+
+def map_command(argv) -> int:
+    """`zenav map save RUN_DIR OUT.yaml`: the mapper's last map of a run as a map_server YAML and
+    PGM (common/mapfile.py), for `zenav run --map` or Nav2's map_server. 0 when written, 2 with one
+    line when the run folder holds no map or OUT cannot be written."""
+    from pathlib import Path
+
+    from zenav.common.errors import ConfigError
+    from zenav.common.mapfile import save_map
+    from zenav.common.protocol.topics import DEFAULT_NAMESPACE
+
+    p = argparse.ArgumentParser(prog="zenav map", description="Prior maps in the ROS map_server format.")
+    sub = p.add_subparsers(dest="action", required=True, metavar="save")
+    save = sub.add_parser("save", help="the final map of a run folder as OUT.yaml and OUT.pgm")
+    save.add_argument("run_dir", type=Path, metavar="RUN_DIR")
+    save.add_argument("out", type=Path, metavar="OUT.yaml")
+    save.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="the robot's namespace in the run")
+    args = p.parse_args(argv)
+    if args.out.suffix != ".yaml":
+        print(f"zenav map save: {args.out}: expected a .yaml path (the .pgm is written beside it)",
+              file=sys.stderr)
+        return 2
+    try:
+        tick, grid, occ = last_map(args.run_dir, args.namespace)
+        pgm = save_map(args.out, occ, grid)
+    except ConfigError as exc:
+        print(f"zenav map save: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"zenav map save: cannot write {args.out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    print(f"{args.out} + {pgm.name}: the map of tick {tick}, {grid.width} x {grid.height} cells of "
+          f"{grid.resolution_m:.4g} m, {int((occ == 100).sum())} occupied, {int((occ == 0).sum())} free")
+    return 0
+
+
+def last_map(run_dir, namespace: str):
+    """(tick, GridSpec, int8 (H, W)) of the last map the mapper of a run folder published (its last
+    instance's); ConfigError when there is none."""
+    from zenav.common.errors import CodecError, ConfigError, MessageRejected
+    from zenav.common.grid import GridSpec
+    from zenav.common.protocol import messages
+    from zenav.common.protocol.clock import ns_to_tick
+    from zenav.common.protocol.codec import decode
+    from zenav.common.recording.reader import instance_files, read_mcap
+
+    if not run_dir.is_dir():
+        raise ConfigError(f"{run_dir}: not a folder; expected a run folder (zenav run --out DIR)")
+    from mcap.exceptions import McapError
+
+    last = None
+    try:
+        for path in instance_files(run_dir, "mapper"):
+            for _, msgtype, log_ns, raw in read_mcap(path, [f"/{namespace}/map"]):
+                last = msgtype, log_ns, raw
+    except McapError as exc:
+        raise ConfigError(f"{run_dir}: unreadable mapper MCAP: {exc}") from None
+    if last is None:
+        raise ConfigError(f"{run_dir}: no map in mapper.mcap (namespace {namespace!r}); expected a "
+                          "recorded zenav run folder")
+    try:
+        msg = decode(last[2], last[0])
+        return ns_to_tick(last[1]), GridSpec.of_message(msg), messages.grid_array(msg)
+    except (CodecError, MessageRejected) as exc:
+        raise ConfigError(f"{run_dir}: the last map does not decode: {exc}") from None

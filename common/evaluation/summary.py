@@ -57,6 +57,8 @@ def summarize(out: Path, scenario, drive_with: str, outcome: str, wall_time_s: f
         "localization": localization,
     }
     stats = _process_stats(out)
+    if localization is not None:
+        localization.update(scan_shares(stats))
     summary["path"] = path_metrics(gt, gt_ticks, plans, completion, plan_reasons(stats))
     summary["events"] = events
     summary["process_stats"] = stats
@@ -163,6 +165,23 @@ def drive_poses(ticks: np.ndarray, est: np.ndarray, c_ticks: np.ndarray, corr: n
     held = np.searchsorted(c_ticks, ticks - PIPELINE_LAG, side="right") - 1
     identity = (0.0, 0.0, 0.0)
     return np.array([compose(tuple(corr[i]) if i >= 0 else identity, tuple(e[:3])) for i, e in zip(held, est)])
+
+
+def scan_shares(stats: dict) -> dict:
+    """The mapper's scan matching over the run: scans seen, and the shares matched (a correction
+    taken), rejected (a match not confident), unmatched (too little map near the returns) and
+    inserted into the map (a trusted pose), summed over its instances; {} without its stats."""
+    counts: dict[str, int] = {}
+    for name, s in stats.items():
+        if name == "mapper" or name.startswith("mapper."):
+            for k, v in s.get("scan_matching", {}).items():
+                if k in ("scans", "matched", "rejected", "unmatched", "inserted"):
+                    counts[k] = counts.get(k, 0) + int(v)
+    n = counts.get("scans", 0)
+    if not n:
+        return {}
+    return {"scans": n, **{f"scans_{k}_share": counts.get(k, 0) / n
+                           for k in ("matched", "rejected", "unmatched", "inserted")}}
 
 
 def plan_reasons(stats: dict) -> dict[int, str]:

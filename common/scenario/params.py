@@ -239,22 +239,49 @@ class MapperParams:
     # [m] a return's end point is pushed this far on along its ray, so a hit on a face marks the
     # cell behind the face (the obstacle's), not the free one in front; half a cell
     hit_offset_m: float = 0.025
+    # [m] a beam clears no cell whose stretch of it is centred within clear_margin_m / sin(incidence) of
+    # the surface it returned from (capped at clear_margin_max_m): a grazing beam, with the pose
+    # a few mm off, would otherwise clear the surface's first row of cells. Off by default: kept
+    # cells also keep a slightly wrong surface, and the matcher can then lock a cell off the truth
+    # (docs/physics.md, "Localisation")
+    clear_margin_m: float = 0.0
+    clear_margin_max_m: float = 0.5
     floor_clearance_m: float = 0.05  # [m] 3D returns below this height are the floor: ignored
     # [m] 3D returns up to this far above the robot's top still mark (the chassis pitches, the
     # sensor is noisy, and a surface just above the top is the face of what the robot would hit)
     top_margin_m: float = 0.05
     voxel_height_m: float = 0.05  # [m] height of one slice of the 3D voxel layer
     points_max_range_m: float = 5.0  # [m] 3D returns farther than this (horizontally) are not used
-    # scan-to-map matching (processes/mapper/scan_match.py): each scan's pose is searched
-    # within these windows of the estimate plus the correction so far; match_window_m = 0: off
+    # scan-to-map matching (processes/mapper/scan_match.py): each scan's pose is searched within a
+    # window of the estimate plus the correction so far; match_window_m = 0: off. The window is
+    # match_window_m / match_window_rad, grown by the motion since the last accepted match (the
+    # drift rates below) and by match_cov_sigmas standard deviations of the growth of the
+    # estimator's covariance over it, up to match_max_window_m / match_max_window_rad
     match_window_m: float = 0.06
-    match_window_rad: float = 0.01
-    match_max_returns: int = 120  # returns scored, evenly picked
-    match_min_returns: int = 30  # fewer returns than this: no matching
-    match_min_support: float = 0.3  # share of returns that must land on known obstacles
+    match_window_rad: float = 0.02
+    match_max_window_m: float = 0.3
+    match_max_window_rad: float = 0.12
+    match_drift_m_per_m: float = 0.05  # [m/m] position drift per metre driven
+    match_drift_rad_per_m: float = 0.01  # [rad/m] heading drift per metre driven
+    match_drift_rad_per_rad: float = 0.05  # [rad/rad] heading drift per radian turned (slip on a spot turn)
+    match_cov_sigmas: float = 3.0
+    match_field_sigma_m: float = 0.05  # [m] the likelihood field's Gaussian of the distance to an obstacle
+    match_field_reach_m: float = 0.3  # [m] the field is 0 beyond this
+    match_max_returns: int = 160  # returns scored, evenly picked
+    match_min_returns: int = 30  # fewer returns than this near mapped obstacles: no matching
+    match_min_support: float = 0.3  # share of returns that must land near mapped obstacles
     # prior on the move: at a move of one window, this share of a full score per scored return
-    match_prior_weight: float = 0.1
+    match_prior_weight: float = 0.05
+    # the covariance weights each candidate by exp((score - best) / this) (score: mean likelihood)
+    match_cov_temperature: float = 0.01
+    match_min_score: float = 0.5  # mean likelihood at the fit below this: not confident, rejected
+    match_max_sigma_m: float = 0.02  # [m] an x-y direction is constrained when its sd is within this
+    match_max_sigma_rad: float = 0.01  # [rad] the heading likewise
+    match_early_scans: int = 10  # while fewer scans are in the map, one that cannot be matched is trusted
     match_gain: float = 0.5  # share of each scan's best fit taken into the correction
+    # a map_server YAML (common/mapfile.py; `zenav run --map`): localise against that map with
+    # mapping off; "" maps as the robot goes
+    prior_map: str = ""
 
 
 @dataclass(frozen=True)

@@ -6,15 +6,17 @@ numpy and scipy only: the shell (shell.py) feeds it decoded scans and publishes 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from zenav.common.geometry import compose, invert
+from zenav.common.geometry import compose, invert, wrap_angle
 from zenav.common.grid import FREE, OCCUPIED, UNKNOWN, GridSpec
 from zenav.common.scenario.params import MapperParams
 from zenav.processes.mapper.costmap import TiledInflation, inflate
-from zenav.processes.mapper.raytrace import (Sweep, apply_log_odds, insertion_ranges, log_odds, split_hits,
-                                             sweep_cells)
-from zenav.processes.mapper.scan_match import best_offset
+from zenav.processes.mapper.raytrace import (Sweep, apply_log_odds, grazing_margins, insertion_ranges, log_odds,
+                                             split_hits, sweep_cells)
+from zenav.processes.mapper.scan_match import LikelihoodField, Window, accepted_offset, correlative_match
 from zenav.processes.mapper.voxels import band_rays, ray_voxels, voxel_levels
 
 
@@ -35,9 +37,14 @@ class MapperCore:
         self.params, self.grid, self.inscribed_m = params, grid, inscribed_m
         self.threshold = log_odds(params.occupied_threshold)
         self.log_odds = np.zeros(grid.shape, dtype=np.float32)
-        # the matcher's occupied evidence: log-odds saturated at the occupied threshold, in [0, 1],
-        # kept up to date at the cells each scan touches
-        self.evidence = np.zeros(grid.shape, dtype=np.float32)
+        # what the matcher scores against: the 2D layer's occupied cells and their likelihood field,
+        # kept up to date at the cells each trusted scan touches
+        self.occupied2d = np.zeros(grid.shape, dtype=bool)
+        self.surface = np.zeros(grid.shape, dtype=bool)
+        self.field = LikelihoodField(grid, params.match_field_sigma_m, params.match_field_reach_m)
+        self.motion = MotionSince()
+        self.last_match = None  # the last scan's Match (None: not matched)
+        self.counts = {"scans": 0, "matched": 0, "rejected": 0, "unmatched": 0, "inserted": 0, "untrusted": 0}
         self.observed = np.zeros(grid.shape, dtype=bool)
         self.band_m = band_m
         levels = 0 if band_m is None else voxel_levels(band_m, params.voxel_height_m)
@@ -57,7 +64,8 @@ class MapperCore:
 
     # -- 2D --
     def update(self, world_from_lidar: tuple[float, float, float], angles: np.ndarray,
-               ranges: np.ndarray, range_max_m: float) -> tuple[float, float, float]:
+               ranges: np.ndarray, range_max_m: float,
+               cov: np.ndarray | None = None) -> tuple[float, float, float]:
         """Free space along each beam, occupied at each hit; no-return beams clear to range_max.
         world_from_lidar is the LiDAR's pose by the estimate; returns its pose in the map, the one
         the scan was inserted from (scan-to-map matched, see _matched).
@@ -68,51 +76,101 @@ class MapperCore:
         between two beams with returns is taken for a dropout and clears only to the nearer of
         their ranges.
         """
-        sweep = self.fit(world_from_lidar, angles, ranges, range_max_m)
+        sweep = self.fit(world_from_lidar, angles, ranges, range_max_m, cov)
         self.insert(sweep)
         return sweep.pose
 
     def fit(self, world_from_lidar: tuple[float, float, float], angles: np.ndarray,
-            ranges: np.ndarray, range_max_m: float) -> Sweep:
+            ranges: np.ndarray, range_max_m: float, cov: np.ndarray | None = None) -> Sweep:
         """update's first half: the scan's beams and its pose in the map (scan-to-map matched,
-        map_from_odom updated). `insert` then writes it into the map: a shell can send map_odom
-        in between, before the longer insertion and costmap work."""
+        map_from_odom updated), and whether that pose is trusted. `insert` then writes it into the
+        map: a shell can send map_odom in between, before the longer insertion and costmap work.
+        cov: the estimate's 3x3 (x, y, yaw) covariance, None or zeros when the estimator has none."""
         p = self.params
         ok, hit, r, surface_t = insertion_ranges(ranges, range_max_m, p.hit_offset_m, self.grid.resolution_m)
         angles = np.asarray(angles)[ok]
-        world_from_lidar = self._matched(world_from_lidar, angles[hit], r[hit])
-        return Sweep(world_from_lidar, angles, r, hit, surface_t)
+        world_from_lidar, trusted = self._matched(world_from_lidar, angles[hit], r[hit], cov)
+        keep = grazing_margins(angles, r * surface_t, hit, p.clear_margin_m, p.clear_margin_max_m)
+        return Sweep(world_from_lidar, angles, r, hit, surface_t, trusted, keep)
 
     def insert(self, sweep: Sweep) -> None:
-        """update's second half: free space and hits of a fitted sweep into the map and costmap."""
-        hits, free = split_hits(*sweep_cells(self.grid, self.log_odds, self.threshold, sweep), self._hit2d)
+        """update's second half: free space and hits of a fitted sweep into the map and costmap,
+        only when its pose is trusted (an untrusted sweep changes nothing and is counted)."""
+        if not sweep.trusted:
+            self.counts["untrusted"] += 1
+            return
         L = self.log_odds.reshape(-1)
+        hits, free = split_hits(*sweep_cells(self.grid, self.log_odds, self.threshold, sweep), self._hit2d)
         apply_log_odds(L, hits, free, self.params)
         touched = np.concatenate((free, hits))
-        self.evidence.reshape(-1)[touched] = np.clip(L[touched] * (1.0 / self.threshold), 0.0, 1.0)
+        self.occupied2d.reshape(-1)[touched] = L[touched] > self.threshold
         self.observed.reshape(-1)[touched] = True
+        self._update_surface(touched)
         self.updates += 1
+        self.counts["inserted"] += 1
         self._refresh(touched)
 
-    def _matched(self, odom_from_lidar, angles: np.ndarray, ranges: np.ndarray):
-        """The pose in the map the scan best fits from: the estimate moved by map_from_odom, refined
-        by the scan-to-map search (scan_match.best_offset); map_from_odom is updated so that it
-        takes the estimate to the refined pose.
+    def _update_surface(self, touched: np.ndarray) -> None:
+        """The surface cells (occupied, with an observed free 4-neighbour: the cells a beam's return
+        lands in) up to date at the touched cells and their neighbours, and the likelihood field
+        around those that changed. Matching against the surface, not every occupied cell, keeps a
+        wall that grew a cell thick from letting the fit slide across its thickness."""
+        w = self.grid.width
+        cand = (touched[:, None] + np.array([0, -1, 1, -w, w])[None, :]).ravel()
+        cand = cand[(cand >= w) & (cand < self.occupied2d.size - w)]
+        occ = self.occupied2d.reshape(-1)
+        free = self.observed.reshape(-1) & ~occ
+        now = occ[cand] & (free[cand - 1] | free[cand + 1] | free[cand - w] | free[cand + w])
+        surface = self.surface.reshape(-1)
+        changed = cand[now != surface[cand]]
+        surface[cand] = now
+        self.field.update(self.surface, changed)
+
+    def set_match_occupied(self, occupied: np.ndarray) -> None:
+        """Match against the occupied cells `occupied` (H, W) from now on (a prior map)."""
+        self.occupied2d = occupied.astype(bool, copy=True)
+        self.surface = self.occupied2d.copy()
+        self.field.update(self.surface, np.flatnonzero(self.surface))
+
+    def _matched(self, odom_from_lidar, angles: np.ndarray, ranges: np.ndarray, cov):
+        """(the scan's pose in the map, trusted): the estimate moved by map_from_odom and refined by
+        the correlative search (scan_match.correlative_match) in a window sized by the motion and
+        the estimate's covariance since the last accepted match; map_from_odom moves match_gain
+        of the way to the fit in the directions the match constrains.
 
         The estimate drifts (odometry and IMU only: a few cm on a short route, a metre over 100 m);
-        inserted as is, each scan would smear the walls by that much, and the robot would drive by
-        a pose the map does not agree with. The correction moves match_gain of the way to the best
-        candidate, and only when enough returns land on known obstacles.
+        inserted as is, each scan would smear the walls by that much. A pose is trusted when the
+        match is confident and fixes the heading and at least one x-y direction (along a uniform
+        aisle, the other is the estimate's, which drifts slowly), or, before match_early_scans
+        scans are in the map, when there is too little map to match (the start pose is known).
         """
         p = self.params
+        self.counts["scans"] += 1
         base = compose(self.map_from_odom, odom_from_lidar)
-        best = best_offset(self.evidence, self.grid, p, base, angles, ranges)
-        if best is None:
-            return base
+        window = self.motion.window(p, odom_from_lidar, cov)
+        match = None
+        if p.match_window_m > 0:
+            match = correlative_match(self.field, self.grid, p, base, angles, ranges, window)
+        self.last_match = match
+        if match is None:
+            self.counts["unmatched"] += 1
+            return base, self.counts["inserted"] < p.match_early_scans or p.match_window_m <= 0
+        step, constrained = accepted_offset(match, p)
+        if not any(constrained):
+            self.counts["rejected"] += 1
+            return base, False
+        self.counts["matched"] += 1
+        self.motion.restart(cov)
         k = p.match_gain
-        fitted = (base[0] + k * best[0], base[1] + k * best[1], base[2] + k * best[2])
-        self.map_from_odom = compose(fitted, invert(odom_from_lidar))
-        return fitted
+        fitted = (base[0] + step[0], base[1] + step[1], base[2] + step[2])
+        moved = (base[0] + k * step[0], base[1] + k * step[1], base[2] + k * step[2])
+        self.map_from_odom = compose(moved, invert(odom_from_lidar))
+        return fitted, constrained[2] and (constrained[0] or constrained[1])
+
+    def match_stats(self) -> dict:
+        """Scans seen, matched (a correction taken), rejected (a match not confident or constraining
+        nothing), unmatched (too little map near the returns), inserted and left out (untrusted)."""
+        return dict(self.counts)
 
     # -- 3D --
     def update_points(self, world_from_base: tuple[float, float, float], points_base: np.ndarray,
@@ -174,6 +232,46 @@ class MapperCore:
                        p.cost_scaling)
         cost[~self.observed & (cost == 0)] = UNKNOWN
         return cost
+
+
+class MotionSince:
+    """The estimate's motion since the last accepted match: distance, turn and covariance growth,
+    which size the next search window."""
+
+    def __init__(self):
+        self.last = None  # the estimate's pose at the last scan
+        self.dist_m = self.turn_rad = 0.0
+        self.cov0 = np.zeros((3, 3))
+        self.started = False
+
+    def restart(self, cov) -> None:
+        """An accepted match: motion counts from here, and the covariance grows from `cov`."""
+        self.dist_m = self.turn_rad = 0.0
+        self.cov0 = _cov3(cov)
+        self.started = True
+
+    def window(self, p: MapperParams, pose, cov) -> Window:
+        """The search window for a scan at `pose` (the estimate's), with covariance `cov`."""
+        if self.last is not None:
+            self.dist_m += math.hypot(pose[0] - self.last[0], pose[1] - self.last[1])
+            self.turn_rad += abs(wrap_angle(pose[2] - self.last[2]))
+        self.last = pose
+        c = _cov3(cov)
+        if not self.started:
+            self.cov0 = c
+            self.started = True
+        grown = np.maximum(c - self.cov0, 0.0)
+        sxy = math.sqrt(max(grown[0, 0], grown[1, 1]))
+        sth = math.sqrt(grown[2, 2])
+        xy = p.match_window_m + p.match_drift_m_per_m * self.dist_m + p.match_cov_sigmas * sxy
+        yaw = (p.match_window_rad + p.match_drift_rad_per_m * self.dist_m
+               + p.match_drift_rad_per_rad * self.turn_rad + p.match_cov_sigmas * sth)
+        return Window(min(xy, p.match_max_window_m), min(yaw, p.match_max_window_rad))
+
+
+def _cov3(cov) -> np.ndarray:
+    c = np.zeros((3, 3)) if cov is None else np.asarray(cov, dtype=float).reshape(3, 3)
+    return c if np.all(np.isfinite(c)) else np.zeros((3, 3))
 
 
 def height_band(scenario) -> tuple[float, float] | None:

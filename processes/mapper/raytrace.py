@@ -89,14 +89,46 @@ def log_odds(p: float) -> float:
 
 @dataclass
 class Sweep:
-    """A 2D scan ready to insert: its fitted pose in the map and, per usable beam, angle [rad],
-    range to insert to [m], whether it returned, and where along it the surface is (t in [0, 1])."""
+    """A 2D scan ready to insert: its fitted pose in the map, whether that pose is trusted (an
+    untrusted sweep is not inserted) and, per usable beam, angle [rad], range to insert to [m],
+    whether it returned, and where along it the surface is (t in [0, 1])."""
 
     pose: tuple[float, float, float]
     angles: np.ndarray
     ranges: np.ndarray
     hit: np.ndarray
     surface_t: np.ndarray
+    trusted: bool = True
+    # [m] per beam: cells whose stretch of the beam has its middle within this of the surface are not cleared
+    keep_m: np.ndarray | None = None
+
+
+def grazing_margins(angles: np.ndarray, ranges: np.ndarray, hit: np.ndarray, margin_m: float,
+                    max_m: float) -> np.ndarray:
+    """[m] per beam, how far before its surface a beam clears nothing: margin_m / sin(incidence),
+    capped at max_m, the incidence read off the surface through the neighbouring beams' returns
+    (0 for beams without a return; margin_m where no neighbour returned).
+
+    A beam that grazes a surface runs within margin_m of it for margin_m / sin(incidence) before
+    it ends; with the pose a few mm off, that stretch lies in the surface's first row of cells
+    (whose centres are inside the obstacle) and would clear them.
+    """
+    n = len(ranges)
+    out = np.zeros(n)
+    if n == 0:
+        return out
+    xy = np.column_stack((ranges * np.cos(angles), ranges * np.sin(angles)))
+    prev_i, next_i = np.maximum(np.arange(n) - 1, 0), np.minimum(np.arange(n) + 1, n - 1)
+    prev_i = np.where(hit[prev_i], prev_i, np.arange(n))
+    next_i = np.where(hit[next_i], next_i, np.arange(n))
+    tangent = xy[next_i] - xy[prev_i]
+    length = np.hypot(tangent[:, 0], tangent[:, 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sin_inc = np.abs(np.cos(angles) * tangent[:, 1] - np.sin(angles) * tangent[:, 0]) / length
+        m = np.minimum(margin_m / sin_inc, max_m)
+    m = np.where(length > 1e-9, m, margin_m)
+    out[hit] = np.nan_to_num(m, nan=margin_m, posinf=max_m)[hit]
+    return out
 
 
 def insertion_ranges(ranges: np.ndarray, range_max_m: float, hit_offset_m: float, resolution_m: float):
@@ -142,7 +174,10 @@ def sweep_cells(grid: GridSpec, log_odds_layer: np.ndarray, threshold: float, sw
     blocked = ~returned & inside & (log_odds_layer.reshape(-1)[np.where(inside, flat, 0)] > threshold)
     if blocked.any():
         inside &= before_first_block(beam, blocked)
-    inside &= last | (t < surface_t[beam])
+    before = surface_t[beam] - t
+    if sweep.keep_m is not None:
+        before -= sweep.keep_m[beam] / np.maximum(r[beam], 1e-9)
+    inside &= last | (before > 0)
     is_hit = last & returned
     return flat[is_hit & inside], flat[~is_hit & inside]
 

@@ -12,22 +12,35 @@ Each scan is fitted to the map before it is inserted; map_odom (TransformStamped
 the correction that takes the estimate to the fitted pose, which the planner and controller drive
 by in a "+map" mode (common/drive_pose.py), so the estimate's drift over a long route does not
 steer the robot; in a blind mode they drive by the estimate itself and the map is still fitted.
+With a prior map (mapper.prior_map, `zenav run --map`) mapping is off: map is the prior, never
+changed; the scans are matched against it and only mark and clear live obstacles in the costmap.
 Rerun: the map and the costmap as pictures on the floor of the top-down view (world/map,
 world/costmap), at 2 Hz (whole-grid pictures are costly; every map and costmap is in the MCAP).
 """
 
 from __future__ import annotations
 
+import sys
+import time
+
 import numpy as np
 
-from zenav.common.errors import MessageRejected
+from zenav.common.errors import ConfigError, MessageRejected
 from zenav.common.geometry import lidar_pose
 from zenav.common.grid import GridSpec
+from zenav.common.mapfile import static_layer
 from zenav.common.protocol import messages
 from zenav.common.protocol.clock import tick_to_ns
 from zenav.common.protocol.topics import MAP_IMAGE_EVERY_TICKS, drive_estimate
 from zenav.common.recording.blueprint import COSTMAP, MAP
 from zenav.processes.mapper.core import MapperCore, height_band
+from zenav.processes.mapper.prior import PriorMapperCore
+
+
+def pose_covariance(msg) -> np.ndarray:
+    """3x3 (x, y, yaw) covariance of an Odometry message's pose (zeros when it is not finite)."""
+    c = np.asarray(msg.pose.covariance, dtype=float).reshape(6, 6)[np.ix_((0, 1, 5), (0, 1, 5))]
+    return c if np.all(np.isfinite(c)) else np.zeros((3, 3))
 
 COSTMAP_Z_M = 0.01  # [m] the costmap's layer just above the map's, so either shows when alone
 
@@ -38,13 +51,28 @@ def grid_image(values: np.ndarray) -> np.ndarray:
     return img[::-1]
 
 
+def make_core(sc, grid: GridSpec) -> MapperCore:
+    """The mapping core, or with a prior map (mapper.prior_map) the one that localises against it
+    with mapping off (prior.py); a missing or malformed map exits 2 with one line."""
+    args = (sc.mapper, grid, sc.robot.inscribed_radius_m, height_band(sc))
+    if not sc.mapper.prior_map:
+        return MapperCore(*args)
+    try:
+        prior = static_layer(sc.mapper.prior_map, grid)
+    except ConfigError as exc:
+        print(f"zenav mapper: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    return PriorMapperCore(*args, prior)
+
+
 class Shell:
     def __init__(self, ctx):
         sc = ctx.scenario
         self.ctx = ctx
         self.grid = GridSpec.covering(sc.world.size_m, sc.mapper.resolution_m)
-        self.core = MapperCore(sc.mapper, self.grid, sc.robot.inscribed_radius_m, height_band(sc))
+        self.core = make_core(sc, self.grid)
         self.estimate = f"estimate/{drive_estimate(ctx.args.drive_with)}"
+        self.cpu_s = {"fit": 0.0, "insert": 0.0}  # [s] this thread's CPU time in each half of a scan
 
     def on_tick(self, tick: int, inputs: dict):
         sc = self.ctx.scenario
@@ -56,13 +84,18 @@ class Shell:
             return
         ranges = np.asarray(scan.ranges, dtype=float)
         angles = scan.angle_min + scan.angle_increment * np.arange(len(ranges))
+        t0 = time.thread_time()
         sweep = self.core.fit(lidar_pose((x, y, yaw), sc.sensors.lidar2d.mount_xyz_m), angles, ranges,
-                              float(scan.range_max))
+                              float(scan.range_max), pose_covariance(inputs[self.estimate]))
+        self.cpu_s["fit"] += time.thread_time() - t0
         ns = tick_to_ns(tick)
         # map_odom first: the controller waits for it 3 ticks on, the insertion below is the
         # longer half of a scan's work
         yield "map_odom", messages.transform_stamped(ns, *self.core.map_from_odom)
+        t0 = time.thread_time()
         self.core.insert(sweep)
+        self.cpu_s["insert"] += time.thread_time() - t0
+        self._stats()
         if inputs.get("points") is not None:
             try:
                 self.core.update_points((x, y, yaw), messages.point_cloud_xyz(inputs["points"]),
@@ -75,6 +108,14 @@ class Shell:
         yield "map", messages.occupancy_grid(ns, self.grid.resolution_m, origin, occ)
         if tick % MAP_IMAGE_EVERY_TICKS == 0:
             self._log(occ, cost)
+
+    def _stats(self) -> None:
+        """The scan matcher's counters and the 2D scan's CPU time (this thread's) per scan, into
+        mapper.stats.json."""
+        counts = self.core.match_stats()
+        n = max(counts["scans"], 1)
+        self.ctx.stats["scan_matching"] = {
+            **counts, **{f"{k}_cpu_ms_per_scan": 1e3 * v / n for k, v in self.cpu_s.items()}}
 
     def _log(self, occ, cost) -> None:
         g = self.grid

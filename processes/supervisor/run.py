@@ -3,6 +3,8 @@ sequence, the outcome and its summary.
 
 The run folder holds scenario.json (the resolved scenario), every process's .mcap, .rrd and .log,
 summary.json and trajectories/*.tum. Until a run ends cleanly its summary says it was interrupted.
+With a prior map (--map) every process gets its absolute path (mapper.prior_map), and the summary
+its path and sha256.
 """
 
 from __future__ import annotations
@@ -14,10 +16,12 @@ from pathlib import Path
 import numpy as np
 
 from zenav.common.errors import ZenavError
+from zenav.common.grid import GridSpec
+from zenav.common.mapfile import digest, load_map, resample
 from zenav.common.protocol import messages
 from zenav.common.protocol.codec import encode
 from zenav.common.protocol.topics import PROCESSES, TOPICS
-from zenav.common.scenario.config import to_dict
+from zenav.common.scenario.config import to_dict, with_overrides
 
 # what an earlier run leaves in a run folder, and would be read back into this run's summary
 PREVIOUS_RUN = ("*.mcap", "*.rrd", "*.partial", "*.stats.json", "*.log", "summary.json",
@@ -47,6 +51,21 @@ def prepare_folder(out: Path, scenario) -> None:
         for path in out.glob(pattern):
             path.unlink()
     (out / "scenario.json").write_text(json.dumps(to_dict(scenario), indent=2))
+
+
+def prior_map(args, scenario):
+    """(scenario, {"path", "sha256"} or None): --map FILE (or mapper.prior_map) made an absolute
+    path in the scenario and in args.set, so every process started loads the same file. ConfigError
+    when the map is missing, malformed or holds nothing of the scenario's world."""
+    path = args.map if args.map is not None else scenario.mapper.prior_map
+    if not path:
+        return scenario, None
+    path = Path(path).resolve()
+    m = load_map(path)
+    resample(m, GridSpec.covering(scenario.world.size_m, scenario.mapper.resolution_m))
+    args.set = [*args.set, f"mapper.prior_map={json.dumps(str(path))}"]
+    scenario = with_overrides(scenario, {"mapper.prior_map": str(path)}, "--map")
+    return scenario, {"path": str(path), "sha256": digest(m)}
 
 
 def mark_running(out: Path, scenario) -> None:
@@ -104,6 +123,9 @@ def summary_lines(summary: dict, out: Path) -> list[str]:
     if end is not None:
         lines.append(f"ended at x {end[0]:.3f} m, y {end[1]:.3f} m (ground truth), "
                      f"{summary['end_to_goal_m']:.3f} m from the goal")
+    prior = summary.get("prior_map")
+    if prior:
+        lines.append(f"prior map: {prior['path']} ({prior['sha256'][:19]}), mapping off")
     if "path" in summary:  # not when the recordings could not be read back
         lines += _estimation_lines(summary)
         lines += _path_lines(summary["path"])

@@ -50,8 +50,8 @@ from zenav.processes.supervisor.monitor import (END_KINDS, READY_TIMEOUT_S, STOP
                                                 died_at_start, progress_line, watch)
 from zenav.processes.supervisor.restart import Restarts, goal_resender
 from zenav.processes.supervisor.run import (connect_endpoint, exit_code, from_monitor, goal_markers,
-                                            goal_payload, mark_running, prepare_folder, run_id,
-                                            split_processes, summary_lines)
+                                            goal_payload, mark_running, prepare_folder, prior_map,
+                                            run_id, split_processes, summary_lines)
 
 # realtime only: niceness of every process but the sim, so that on a busy machine the clock's
 # owner is scheduled first
@@ -72,6 +72,8 @@ def run_parser() -> argparse.ArgumentParser:
     p.add_argument("--external", default="", metavar="NAME,...",
                    help="processes ROS 2 nodes stand in for (e.g. controller): started nowhere, the "
                         "run waits for ROS 2 publishers of what they publish (docs/ros2.md)")
+    p.add_argument("--map", type=Path, default=None, metavar="MAP.yaml",
+                   help="localise against this map_server map (zenav map save) with mapping off")
     return p
 
 
@@ -109,11 +111,12 @@ class RunSetup:
     listen: list[str]  # the endpoints the supervisor listens on
     bus: Bus
     rid: str  # the recording id every process of the run shares
+    prior: dict | None  # the prior map localised against: {"path", "sha256"}; None when mapping
 
     @classmethod
     def resolve(cls, args) -> RunSetup:
         """From the flags; ZenavError or OSError on a start-up problem."""
-        scenario = scenario_from_flags(args)
+        scenario, prior = prior_map(args, scenario_from_flags(args))
         args.viewer = resolve_viewer(args.viewer, args.no_record)
         local, remote = split_processes(args.processes)
         external = external_processes(args.external)
@@ -124,7 +127,7 @@ class RunSetup:
         listen = args.listen or [f"tcp/127.0.0.1:{free_port()}"]
         bus = Bus.open(connect=args.connect, listen=listen, namespace=args.namespace, node=SUPERVISOR,
                        domain_id=args.domain_id, router=args.ros2, link=Link.from_args(args, SUPERVISOR))
-        return cls(scenario, local, remote, out, listen, bus, f"{name}-{os.getpid()}")
+        return cls(scenario, local, remote, out, listen, bus, f"{name}-{os.getpid()}", prior)
 
 
 class Supervisor:
@@ -134,6 +137,7 @@ class Supervisor:
         self.args, self.log = args, log
         self.scenario, self.local, self.remote = setup.scenario, setup.local, setup.remote
         self.out, self.listen, self.bus, self.rid = setup.out, setup.listen, setup.bus, setup.rid
+        self.prior = setup.prior
         # client mode: everyone reaches everyone through the router the supervisor connects to
         self.connect = args.connect[0] if args.client else connect_endpoint(self.listen[0])
         mark_running(self.out, self.scenario)
@@ -214,7 +218,7 @@ class Supervisor:
                 self.log.error("no summary from the recordings: %s", exc)
                 summary = from_monitor({"outcome": outcome, "interrupted": outcome not in END_KINDS,
                                         "wall_time_s": wall}, self.monitor, self.scenario, wall)
-            summary.update(recovered_recordings=recovered, recordings_cut_short=cut)
+            summary.update(recovered_recordings=recovered, recordings_cut_short=cut, prior_map=self.prior)
             if self.args.no_record and self.monitor is not None:
                 summary = from_monitor(summary, self.monitor, self.scenario, wall)
             _write_summary(self.out, summary, self.log)

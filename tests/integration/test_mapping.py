@@ -22,10 +22,10 @@ from zenav.processes.mapper.costmap import inflate
 REPO = Path(__file__).resolve().parents[2]
 
 
-def run(scenario: str, out: Path) -> dict:
+def run(scenario: str, out: Path, *flags: str) -> dict:
     env = dict(os.environ, RERUN_ANALYTICS="0")
     result = subprocess.run([sys.executable, "-m", "zenav.processes.supervisor", "run", "--scenario", scenario,
-                             "--out", str(out), "--quiet"], cwd=REPO, env=env, capture_output=True,
+                             "--out", str(out), "--quiet", *flags], cwd=REPO, env=env, capture_output=True,
                             text=True, timeout=300)
     assert (out / "summary.json").exists(), result.stdout + result.stderr
     return json.loads((out / "summary.json").read_text())
@@ -64,6 +64,28 @@ def test_default_map_matches_ground_truth_over_the_seen_cells(default_run):
     assert fig["seen_share"] > 0.5
     assert fig["false_occupied_cells"] < 0.05 * fig["occupied_cells"]
     assert summary["map"]["map_updates"] > 200
+
+
+# The bars the localisation is held to on every seed (set before these runs were measured): the
+# pose driven by within 2 cm RMS and nearly every scan matched and inserted; the map no worse than
+# the default bar above (the 0.88 aimed for is not met on every seed: docs/physics.md). Each drive
+# mode by its own estimate, corrected by scan matching.
+MAX_DRIVE_RMS_M = 0.02
+MIN_IOU = MIN_DEFAULT_IOU
+MIN_INSERTED_SHARE = 0.9
+
+
+@pytest.mark.parametrize("seed,mode", [(2, "odom_only+map"), (3, "dead_reckoning+map"), (13, "ekf+map")])
+def test_every_drive_mode_localises_and_maps_on_several_seeds(tmp_path, seed, mode):
+    summary = run("default", tmp_path / "run", "--seed", str(seed), "--drive-with", mode)
+    loc, fig = summary["localization"], summary["map"]["lidar_plane"]
+    assert summary["reached_goal"] and summary["collisions"] == 0, summary["outcome"]
+    assert loc["rms_pos_err_m"] <= MAX_DRIVE_RMS_M, loc
+    assert fig["iou_seen"] >= MIN_IOU, fig
+    assert loc["scans_inserted_share"] >= MIN_INSERTED_SHARE, loc
+    assert loc["scans_rejected_share"] + loc["scans_unmatched_share"] <= 1 - MIN_INSERTED_SHARE, loc
+    stats = summary["process_stats"]["mapper"]["scan_matching"]
+    assert stats["inserted"] + stats["untrusted"] == stats["scans"]
 
 
 def test_default_costmap_is_one_inflation_of_the_final_map(default_run):

@@ -84,10 +84,13 @@ def test_an_estimate_that_drifts_across_the_corridor_is_held_on_the_map():
         truth = (4.0 + 0.1 * k, 2.5, 0.0)
         # the estimate drifts the way odometry does, a little every scan: 0.2 m and 0.03 rad by the end
         drifted = (truth[0], truth[1] + 0.002 * k, 0.0003 * k)
+        base = compose(core.map_from_odom, drifted)  # where the search starts
         fitted = core.update(drifted, ANGLES, corridor_ranges(truth) + rng.normal(0, 0.01, len(ANGLES)), RANGE_MAX)
         errors.append((abs(fitted[1] - truth[1]), abs(wrap_angle(fitted[2] - truth[2]))))
     errors = np.array(errors)
     assert abs(drifted[1] - truth[1]) > 0.19
     assert errors[:, 0].max() < 0.02 and errors[:, 1].max() < 0.005
-    # and map <- odom is the correction that takes the estimate there
-    assert compose(core.map_from_odom, drifted) == pytest.approx(fitted, abs=1e-9)
+    # the scan goes in at the fit, and map <- odom takes the estimate match_gain of the way there
+    k = core.params.match_gain
+    assert compose(core.map_from_odom, drifted) == pytest.approx(
+        tuple(b + k * (f - b) for b, f in zip(base, fitted)), abs=1e-9)

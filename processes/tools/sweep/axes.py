@@ -44,6 +44,8 @@ class Axes:
     pairs_seed: int = 6
     margin_m: float = 0.3  # [m] clearance beyond the circumscribed circle for a drawn pose
     sets: tuple[str, ...] = field(default=())
+    # prior maps (zenav run --map): (scenario label, absolute path); label "" for every scenario
+    maps: tuple[tuple[str, str], ...] = ()
 
 
 def parse_range(text: str) -> tuple[int, ...]:
@@ -58,6 +60,20 @@ def parse_range(text: str) -> tuple[int, ...]:
             raise SweepError(f"seeds {text!r}: range {part.strip()} runs backwards")
         seeds += [s for s in range(lo, hi + 1) if s not in seeds]
     return tuple(seeds)
+
+
+def parse_maps(items: list[str]) -> tuple[tuple[str, str], ...]:
+    """--map [SCENARIO=]MAP.yaml ... -> ((label, absolute path), ...); a bare path is for every
+    scenario, SCENARIO= (a scenario's name or file stem) for that one."""
+    out: dict[str, str] = {}
+    for item in items:
+        label, sep, path = item.partition("=")
+        if not sep:
+            label, path = "", item
+        if not path or label in out:
+            raise SweepError(f"--map {item!r}: expected [SCENARIO=]MAP.yaml, once per scenario")
+        out[label.strip()] = str(Path(path).resolve())
+    return tuple(out.items())
 
 
 def parse_grid(item: str) -> tuple[str, tuple[str, ...]]:

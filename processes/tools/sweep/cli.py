@@ -3,7 +3,8 @@ each an ordinary `zenav run` folder under OUT/runs/<run id>, then OUT/sweep.json
 OUT/report.html.
 
     zenav sweep [--scenario NAME|FILE ...] [--seeds 1-20] [--modes ekf,ekf+map] [--grid KEY=V1,V2 ...]
-                [--pairs N [--pairs-seed S]] [--set KEY=VALUE ...] [--file SWEEP.toml] [--out DIR]
+                [--pairs N [--pairs-seed S]] [--set KEY=VALUE ...] [--map [SCENARIO=]MAP.yaml ...]
+                [--file SWEEP.toml] [--out DIR]
                 [--jobs N | --ray auto|ADDRESS [--summaries-only] [--max-retries N]]
                 [--baseline OLD/sweep.json [--tolerance FIGURE=X ...]]
 
@@ -26,6 +27,7 @@ from zenav.processes.tools.sweep.axes import (
     Axes,
     SweepError,
     parse_grid,
+    parse_maps,
     parse_range,
     read_sweep_file,
 )
@@ -49,6 +51,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--pairs", type=int, default=None, help="N random start/goal pairs per scenario")
     p.add_argument("--pairs-seed", type=int, default=None, help="the pairs' generator seed (default 6)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="passed to every run")
+    p.add_argument("--map", action="append", default=[], metavar="[SCENARIO=]MAP.yaml",
+                   help="every run (of SCENARIO) localises against this prior map, mapping off")
     p.add_argument("--file", type=Path, default=None, help="a TOML sweep file with the axes")
     p.add_argument("--out", type=Path, default=None, help="sweep folder (default recordings/sweep)")
     p.add_argument("--jobs", type=int, default=None, help="runs at once here (default: cores / 2)")
@@ -78,7 +82,8 @@ def axes_from(args) -> Axes:
                 modes=tuple(m for m in args.modes.split(",") if m) if args.modes else f.get("modes", ("ekf+map",)),
                 grid=tuple(grid.items()), pairs=pairs,
                 pairs_seed=args.pairs_seed if args.pairs_seed is not None else f.get("pairs_seed", 6),
-                margin_m=f.get("margin_m", 0.3), sets=(*f.get("set", ()), *args.set))
+                margin_m=f.get("margin_m", 0.3), sets=(*f.get("set", ()), *args.set),
+                maps=parse_maps(args.map))
 
 
 class Progress:
@@ -163,7 +168,7 @@ def sweep(runs: list[plan.Run], axes: Axes, out: Path, executor, timeout_s: floa
         ordered = [records[r.run_id] for r in runs if r.run_id in records]
         result = {"axes": {"scenarios": axes.scenarios, "seeds": axes.seeds, "modes": axes.modes,
                            "grid": dict(axes.grid), "pairs": axes.pairs, "pairs_seed": axes.pairs_seed,
-                           "set": axes.sets},
+                           "set": axes.sets, "maps": dict(axes.maps)},
                   "executor": executor.describe(), "total_runs": len(runs),
                   "skipped_runs": sum(r["status"] == "skipped" for r in ordered),
                   "failed_runs": len(runs) - sum(r["status"] != "failed" for r in ordered),

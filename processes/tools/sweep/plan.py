@@ -30,10 +30,13 @@ class Run:
     pair: int | None = None
     start: tuple | None = None  # (x [m], y [m], yaw [deg]) of a drawn pair
     goal: tuple | None = None
+    prior_map: str | None = None  # the map localised against with mapping off (zenav run --map)
 
     def sets(self, base: tuple[str, ...] = ()) -> list[str]:
-        """--set items of this run: the sweep's own, then its grid values, then its pair."""
+        """--set items of this run: the sweep's own, then its grid values, then its pair and map."""
         items = [*base, *(f"{k}={v}" for k, v in self.grid)]
+        if self.prior_map is not None:
+            items.append(f"mapper.prior_map={json.dumps(self.prior_map)}")
         if self.start is not None:
             items += [f"start=[{self.start[0]}, {self.start[1]}, {self.start[2]}]",
                       f"goals=[{{pose=[{self.goal[0]}, {self.goal[1]}, {self.goal[2]}]}}]"]
@@ -46,7 +49,7 @@ class Run:
     def describe(self) -> dict:
         return {"run_id": self.run_id, "cell": self.cell, "scenario": self.scenario, "mode": self.mode,
                 "seed": self.seed, "grid": dict(self.grid), "pair": self.pair, "start": self.start,
-                "goal": self.goal}
+                "goal": self.goal, "prior_map": self.prior_map}
 
 
 def scenario_label(scenario: str) -> str:
@@ -67,11 +70,18 @@ def build(axes: Axes) -> list[Run]:
     if bad:
         raise SweepError(f"mode {bad[0]!r}: expected some of {', '.join(DRIVE_MODES)}")
     combos = list(itertools.product(*[[(k, v) for v in vals] for k, vals in axes.grid]))
+    maps = dict(axes.maps)
+    unknown = sorted(set(maps) - {""} - {scenario_label(s) for s in axes.scenarios})
+    if unknown:
+        raise SweepError(f"--map {unknown[0]}=...: not a scenario of the sweep")
     runs: list[Run] = []
     for scenario in axes.scenarios:
+        prior = maps.get(scenario_label(scenario), maps.get(""))
         for grid in combos:
             try:
                 sc = load(scenario, parse_set([*axes.sets, *(f"{k}={v}" for k, v in grid)]))
+                if prior is not None:
+                    check_map(prior, sc)
             except (ConfigError, SweepError) as exc:
                 raise SweepError(f"{scenario_label(scenario)}: {exc}") from None
             pairs = draw_pairs(sc, axes.pairs, axes.pairs_seed, axes.margin_m) if axes.pairs else [(None, None)]
@@ -79,11 +89,20 @@ def build(axes: Axes) -> list[Run]:
                 pair = p if start is not None else None
                 runs.append(Run(len(runs), run_id(scenario, mode, grid, pair, seed if seed is not None else sc.seed),
                                 cell_name(scenario, mode, grid), scenario, mode, seed, tuple(grid), pair,
-                                start, goal))
+                                start, goal, prior))
     ids = [r.run_id for r in runs]
     if len(set(ids)) != len(ids):
         raise SweepError("two runs of the sweep have the same id: an axis repeats a value")
     return runs
+
+
+def check_map(path: str, scenario) -> None:
+    """ConfigError when the map at `path` is missing, malformed or holds nothing of the scenario's
+    grid (what `zenav run --map` would refuse, found before any run)."""
+    from zenav.common.grid import GridSpec
+    from zenav.common.mapfile import load_map, resample
+
+    resample(load_map(Path(path)), GridSpec.covering(scenario.world.size_m, scenario.mapper.resolution_m))
 
 
 def run_id(scenario: str, mode: str, grid, pair: int | None, seed: int) -> str:

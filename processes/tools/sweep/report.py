@@ -13,8 +13,9 @@ from zenav.processes.tools.sweep.aggregate import FIGURES
 
 PLOTTED = ("path_reference_dev_max_m", "localization_rms_pos_err_m", "map_iou", "completion_time_s")
 TABLE_FIGURES = ("path_reference_dev_max_m", "path_tracking_dev_max_m", "localization_max_pos_err_m",
-                 "localization_rms_pos_err_m", "ekf_nees_mean", "map_iou", "min_clearance_m",
-                 "completion_time_s")
+                 "localization_rms_pos_err_m", "scans_matched_share", "scans_rejected_share",
+                 "scans_inserted_share", "ekf_nees_mean", "map_iou", "map_boundary_coverage",
+                 "min_clearance_m", "completion_time_s")
 
 
 def _f(v) -> str:
