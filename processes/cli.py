@@ -99,8 +99,9 @@ def map_command(argv) -> int:
     from zenav.common.errors import ConfigError
     from zenav.common.mapfile import save_map
     from zenav.common.protocol.topics import DEFAULT_NAMESPACE
+    from zenav.common.runtime.flags import OneLineParser
 
-    p = argparse.ArgumentParser(prog="zenav map", description="Prior maps in the ROS map_server format.")
+    p = OneLineParser(prog="zenav map", description="Prior maps in the ROS map_server format.")
     sub = p.add_subparsers(dest="action", required=True, metavar="save")
     save = sub.add_parser("save", help="the final map of a run folder as OUT.yaml and OUT.pgm")
     save.add_argument("run_dir", type=Path, metavar="RUN_DIR")

@@ -20,6 +20,7 @@ world/costmap), at 2 Hz (whole-grid pictures are costly; every map and costmap i
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 
@@ -33,6 +34,7 @@ from zenav.common.protocol import messages
 from zenav.common.protocol.clock import tick_to_ns
 from zenav.common.protocol.topics import MAP_IMAGE_EVERY_TICKS, drive_estimate
 from zenav.common.recording.blueprint import COSTMAP, MAP
+from zenav.processes.mapper import checkpoint
 from zenav.processes.mapper.core import MapperCore, height_band
 from zenav.processes.mapper.prior import PriorMapperCore
 
@@ -42,6 +44,7 @@ def pose_covariance(msg) -> np.ndarray:
     c = np.asarray(msg.pose.covariance, dtype=float).reshape(6, 6)[np.ix_((0, 1, 5), (0, 1, 5))]
     return c if np.all(np.isfinite(c)) else np.zeros((3, 3))
 
+CHECKPOINT_EVERY_TICKS = 60  # [ticks] how stale a restarted mapper's map and map_odom can be
 COSTMAP_Z_M = 0.01  # [m] the costmap's layer just above the map's, so either shows when alone
 
 
@@ -73,6 +76,8 @@ class Shell:
         self.core = make_core(sc, self.grid)
         self.estimate = f"estimate/{drive_estimate(ctx.args.drive_with)}"
         self.cpu_s = {"fit": 0.0, "insert": 0.0}  # [s] this thread's CPU time in each half of a scan
+        self.fresh = True
+        self.checkpoint_tick = 0  # the last tick a checkpoint was written (or the start)
 
     def on_tick(self, tick: int, inputs: dict):
         sc = self.ctx.scenario
@@ -82,6 +87,9 @@ class Shell:
         except MessageRejected as exc:
             self.ctx.drops.drop(self.estimate, str(exc))
             return
+        if self.fresh and tick > 0:
+            self._rejoin(tick)
+        self.fresh = False
         ranges = np.asarray(scan.ranges, dtype=float)
         angles = scan.angle_min + scan.angle_increment * np.arange(len(ranges))
         t0 = time.thread_time()
@@ -102,12 +110,51 @@ class Shell:
                                         sc.sensors.lidar3d.mount_xyz_m)
             except MessageRejected as exc:
                 self.ctx.drops.drop("points", str(exc))
+        if tick - self.checkpoint_tick >= CHECKPOINT_EVERY_TICKS:
+            self._save_checkpoint(tick)
         occ, cost = self.core.occupancy(), self.core.costmap()
         origin = self.grid.origin_xy
         yield "costmap", messages.occupancy_grid(ns, self.grid.resolution_m, origin, cost)
         yield "map", messages.occupancy_grid(ns, self.grid.resolution_m, origin, occ)
         if tick % MAP_IMAGE_EVERY_TICKS == 0:
             self._log(occ, cost)
+
+    def _checkpoint_path(self):
+        out = self.ctx.args.out
+        return None if out is None else out / "mapper.checkpoint.npz"
+
+    def _save_checkpoint(self, tick: int) -> None:
+        """Every CHECKPOINT_EVERY_TICKS: the map and map_odom a restarted instance resumes from
+        (written whole, then renamed, so a kill mid-write leaves the previous one)."""
+        path = self._checkpoint_path()
+        if path is None:
+            return
+        self.checkpoint_tick = tick
+        tmp = path.with_name(path.name + ".tmp")
+        try:
+            with open(tmp, "wb") as f:
+                np.savez(f, recording_id=np.array(self.ctx.args.recording_id or ""), tick=np.array(tick),
+                         **checkpoint.snapshot(self.core))
+            os.replace(tmp, path)
+        except OSError as exc:  # a full or read-only disk: the run goes on, a restart starts afresh
+            self.ctx.drops.drop("checkpoint", f"not written: {exc}")
+
+    def _rejoin(self, tick: int) -> None:
+        """Restarted mid-run: resume this run's map and map_odom from the last checkpoint, so the
+        drive pose stays where the killed instance had it; without one, map afresh."""
+        path = self._checkpoint_path()
+        try:
+            if path is not None and path.exists():
+                with np.load(path) as saved:
+                    if str(saved["recording_id"]) == (self.ctx.args.recording_id or ""):
+                        checkpoint.restore(self.core, saved)
+                        self.ctx.log.warning("joined at tick %d: resumed the map and map_odom from the "
+                                             "checkpoint of tick %d", tick, int(saved["tick"]))
+                        return
+        except (OSError, ValueError, KeyError, EOFError) as exc:
+            self.ctx.log.warning("joined at tick %d: checkpoint unusable (%r)", tick, exc)
+            self.core = make_core(self.ctx.scenario, self.grid)
+        self.ctx.log.warning("joined at tick %d: mapping afresh", tick)
 
     def _stats(self) -> None:
         """The scan matcher's counters and the 2D scan's CPU time (this thread's) per scan, into

@@ -88,10 +88,8 @@ def test_a_killed_downstream_process_is_seen_restarted_and_rejoins_and_the_run_a
         assert queries and queries[0]["reason"] == "no plan" and queries[0]["status"] == "replanned"
     assert_mended(out, name, summary)
     assert_recordings_whole(out)
-    if name == "mapper" and not summary["reached_goal"]:
-        # a restarted mapper starts a new map, and its map_odom with it: the drive estimate falls
-        # back onto the EKF's drift, so the controller's arrival can be off the goal (ground truth)
-        pytest.xfail(f"mapper restarted without its map: ended {summary['end_to_goal_m']:.2f} m off the goal")
+    if name == "mapper":  # its map and map_odom, so the drive pose stays where it was
+        assert "resumed the map and map_odom from the checkpoint" in (out / "mapper.log").read_text()
     assert summary["reached_goal"] and proc.returncode == 0, stdout + stderr
 
 
