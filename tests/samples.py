@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from zenav.common.protocol import messages
@@ -45,3 +47,15 @@ def TYPES_STRING(**kw):
     from zenav.common.protocol.codec import TYPES
 
     return TYPES["std_msgs/msg/String"](**kw)
+
+
+def rss_mib() -> float:
+    """This process's resident memory [MiB]."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def native_threads() -> int:
+    """This process's threads, the native ones (zenoh's, rerun's) included."""
+    with open("/proc/self/status") as f:
+        return int(next(ln for ln in f if ln.startswith("Threads:")).split()[1])

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from tests.integration.runs import pids_of
+from tests.samples import native_threads, rss_mib
 
 RUNS = 30
 WARM_UP = 5  # runs before memory is compared: imports, caches and zenoh's runtime settle
@@ -24,15 +25,6 @@ GROWTH_MIB = 24.0
 SLOPE_MIB_PER_RUN = 0.5
 
 
-def rss_mib() -> float:
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
-
-
-def native_threads() -> int:
-    """This process's threads, the native ones (zenoh's, rerun's) included."""
-    with open("/proc/self/status") as f:
-        return int(next(ln for ln in f if ln.startswith("Threads:")).split()[1])
 
 
 def shm_mapped_here() -> int:

@@ -4,10 +4,10 @@ its layout's blueprint stream, not their threads or what was logged to them."""
 from __future__ import annotations
 
 import gc
-import os
 
 import numpy as np
 
+from tests.samples import native_threads, rss_mib
 from zenav.common.recording.blueprint import layout
 from zenav.common.recording.recovery import rrd_is_complete
 from zenav.common.recording.sinks import RerunSink
@@ -16,14 +16,6 @@ SINKS = 16
 POINTS = 1000  # per log: 12 kB, 200 logs a sink, so that a sink kept alive keeps ~2.4 MB
 
 
-def rss_mib() -> float:
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
-
-
-def native_threads() -> int:
-    with open("/proc/self/status") as f:
-        return int(next(ln for ln in f if ln.startswith("Threads:")).split()[1])
 
 
 def test_sinks_opened_and_closed_in_turn_leave_no_thread_and_no_memory_behind(tmp_path):
