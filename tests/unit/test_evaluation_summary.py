@@ -3,7 +3,6 @@ the figures come from every instance's recording, the map's from the last instan
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 
