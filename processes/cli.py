@@ -47,7 +47,13 @@ def main(argv=None) -> int:
         print(f"zenav: unknown command {command!r}\n{USAGE}", file=sys.stderr)
         return 2
     module, function = COMMANDS[command].split(":")
-    return getattr(importlib.import_module(module), function)(rest)
+    code = getattr(importlib.import_module(module), function)(rest)
+    sinks = sys.modules.get("zenav.common.recording.sinks")
+    if sinks is not None and sinks.FAILED:  # rerun's exit hook would wait on that writer forever
+        from zenav.common.runtime.loop import exit_process
+
+        exit_process(code)
+    return code
 
 
 def scenarios_command(argv=None) -> int:

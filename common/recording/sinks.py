@@ -22,6 +22,7 @@ from zenav.common.recording.blueprint import COLORS, trail_entity
 
 APP_ID = "zenav"
 FLUSH_EVERY_S = 0.5  # [s] wall: bounds what a SIGKILL can lose
+FILE_FLUSH_S = 3.0  # [s] wall: longest wait on rerun's file writer (it may hang once a write failed)
 LIVE_FLUSH_S = 2.0  # [s] wall: what a closing process gives a live viewer to take the rest
 TRAIL_Z_M = 0.015  # [m] trails above the map and costmap layers, below the plan
 
@@ -121,6 +122,9 @@ def _close_cut(path: Path, size: int) -> None:
             pass
 
 
+FAILED: list = []  # streams whose file writer failed: held, so nothing waits on them again
+
+
 class RerunSink:
     """A Rerun recording stream saved to `path`; all processes of a run share `recording_id`. With
     `viewer` (a gRPC URL) a second stream of the same recording sends the same data live, so the file
@@ -153,10 +157,19 @@ class RerunSink:
         now = time.monotonic()
         if now - self._last_flush > FLUSH_EVERY_S and self.stopped is None and self.rec is not None:
             self._last_flush = now
-            try:
-                self.rec.flush()  # the file only: the live stream drains in the background
-            except RuntimeError as exc:  # its writer thread stopped: the recording, not the process
-                self.stopped = str(exc)
+            self._flush_file()
+
+    def _flush_file(self) -> None:
+        """Wait for the file writer to take what was logged. When it has failed (the disk is full)
+        the recording stops, not the process: rerun may then never answer a flush or disconnect of
+        that stream (nor the clean-up of it, seen on a full tmpfs), so the wait is bounded and the
+        stream is held, never waited on again."""
+        try:
+            self.rec.flush(timeout_sec=FILE_FLUSH_S)  # the file only: the live stream drains alone
+        except RuntimeError as exc:  # its writer thread stopped, or does not answer
+            self.stopped = str(exc)
+            FAILED.append(self.rec)
+            self._streams = [s for s in self._streams if s is not self.rec]
 
     def text(self, entity: str, line: str, level: str = "INFO") -> None:
         self.log(entity, rr.TextLog(line, level=level))
@@ -229,12 +242,13 @@ class RerunSink:
         called in-process, tests) would otherwise grow by each one."""
         if self.rec is None:
             return
-        try:
-            if self.stopped is None:
-                self.rec.flush()
-            self.rec.disconnect()  # writes the .rrd footer
-        except RuntimeError as exc:  # the disk is full: the file ends where its writer stopped
-            self.stopped = str(exc)
+        if self.stopped is None:
+            self._flush_file()
+        if self.stopped is None:
+            try:
+                self.rec.disconnect()  # writes the .rrd footer
+            except RuntimeError as exc:  # the disk is full: the file ends where its writer stopped
+                self.stopped = str(exc)
         if self.live is not None:
             try:
                 self.live.flush(timeout_sec=LIVE_FLUSH_S)
@@ -243,7 +257,8 @@ class RerunSink:
             self.live.disconnect()
         self.rec = self.live = None
         self._streams = []  # what is logged after close goes nowhere
-        bindings.flush_and_cleanup_orphaned_recordings()
+        if not FAILED:  # rerun's clean-up flushes every stream, a failed one too
+            bindings.flush_and_cleanup_orphaned_recordings()
 
 
 @contextmanager

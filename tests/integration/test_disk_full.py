@@ -11,6 +11,7 @@ import json
 import os
 import re
 import subprocess
+import sys
 
 from zenav.common.protocol.codec import decode
 from zenav.common.recording.reader import read_mcap
@@ -57,3 +58,40 @@ def test_a_full_disk_stops_the_recordings_not_the_run(tmp_path):
             assert set(cut) == {f"{n}.mcap" for n in PROCESSES}, summary
     finally:
         subprocess.run(["umount", "-l", str(small)], check=False)
+
+
+# Logs points, flushing on every call, into a .rrd on a 300 kB tmpfs, then closes and leaves as a
+# process does; before the bounded flush, rerun's writer hung on most tries (flush, disconnect or
+# clean-up never returned).
+FILL_RRD = """
+import sys, time, numpy as np
+from pathlib import Path
+import zenav.common.recording.sinks as sinks
+from zenav.common.runtime.loop import exit_process
+sinks.FLUSH_EVERY_S = 0.0
+sink = sinks.RerunSink(Path(sys.argv[1]), "full")
+t0 = time.monotonic()
+for tick in range(100000):
+    if time.monotonic() - t0 > 1.5:
+        break
+    sink.set_tick(tick)
+    sink.points("p", np.random.rand(200, 3))
+sink.close()
+print("stopped:", sink.stopped)
+exit_process(0)
+"""
+
+
+def test_a_rerun_recording_on_a_full_disk_stops_without_hanging_its_process(tmp_path):
+    assert os.geteuid() == 0, "this test mounts a tmpfs: run it as root (CI does)"
+    for attempt in range(4):
+        small = tmp_path / f"small{attempt}"
+        small.mkdir()
+        subprocess.run(["mount", "-t", "tmpfs", "-o", "size=300k", "tmpfs", str(small)], check=True)
+        try:
+            done = subprocess.run([sys.executable, "-c", FILL_RRD, str(small / "x.rrd")],
+                                  capture_output=True, text=True, timeout=60)
+        finally:
+            subprocess.run(["umount", "-l", str(small)], check=False)
+        assert done.returncode == 0, done.stderr[-2000:]
+        assert "stopped: None" not in done.stdout, done.stdout  # the disk did fill
