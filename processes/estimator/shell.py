@@ -11,12 +11,12 @@ estimator.stats.json with the resets and the gyro bias.
 from __future__ import annotations
 
 import json
-import os
 
 from zenav.common.errors import MessageRejected
 from zenav.common.protocol import messages
 from zenav.common.protocol.clock import ns_to_tick, tick_to_ns
 from zenav.common.protocol.topics import LIVE_EVERY_TICKS
+from zenav.common.runtime.atomic import replace_whole
 from zenav.common.runtime.loop import run_process
 from zenav.processes.estimator.core import EstimatorCore, checkpoint, odometry_covariances, resumed
 
@@ -89,10 +89,8 @@ class Shell:
             return
         self.checkpoint_tick = tick
         body = {"recording_id": self.ctx.args.recording_id, "tick": tick, "state": checkpoint(self.core, odom)}
-        tmp = path.with_suffix(".tmp")
         try:
-            tmp.write_text(json.dumps(body))
-            os.replace(tmp, path)
+            replace_whole(path, lambda f: f.write(json.dumps(body).encode()))
         except OSError as exc:  # a full or read-only disk: the run goes on, a restart starts afresh
             self.ctx.drops.drop("checkpoint", f"not written: {exc}")
 

@@ -20,7 +20,6 @@ world/costmap), at 2 Hz (whole-grid pictures are costly; every map and costmap i
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 
@@ -34,6 +33,7 @@ from zenav.common.protocol import messages
 from zenav.common.protocol.clock import tick_to_ns
 from zenav.common.protocol.topics import MAP_IMAGE_EVERY_TICKS, drive_estimate
 from zenav.common.recording.blueprint import COSTMAP, MAP
+from zenav.common.runtime.atomic import replace_whole
 from zenav.processes.mapper import checkpoint
 from zenav.processes.mapper.core import MapperCore, height_band
 from zenav.processes.mapper.prior import PriorMapperCore
@@ -130,12 +130,10 @@ class Shell:
         if path is None:
             return
         self.checkpoint_tick = tick
-        tmp = path.with_name(path.name + ".tmp")
+        arrays = checkpoint.snapshot(self.core)
         try:
-            with open(tmp, "wb") as f:
-                np.savez(f, recording_id=np.array(self.ctx.args.recording_id or ""), tick=np.array(tick),
-                         **checkpoint.snapshot(self.core))
-            os.replace(tmp, path)
+            replace_whole(path, lambda f: np.savez(f, recording_id=np.array(self.ctx.args.recording_id or ""),
+                                                   tick=np.array(tick), **arrays))
         except OSError as exc:  # a full or read-only disk: the run goes on, a restart starts afresh
             self.ctx.drops.drop("checkpoint", f"not written: {exc}")
 
