@@ -142,3 +142,57 @@ class AliveWatch:
     def gone_at(self, name: str, after: float) -> float | None:
         with self.lock:
             return next((t for t, n, a in self.changes if n == name and not a and t >= after), None)
+
+
+# A straight 9.8 m corridor with a pallet to one side (~12 s of driving): for the tests whose
+# point is a fault or bad input, not the route, so their runs are a third of `default`'s.
+CORRIDOR = """
+name = "corridor"
+description = "a straight corridor with a pallet to one side, one goal at its end"
+seed = 4
+time_limit_s = 60.0
+start = [1.2, 2.0, 0.0]
+
+[[goals]]
+pose = [11.0, 2.0, 0.0]
+
+[world]
+size_m = [12.5, 4.0]
+
+[[world.pallets]]
+center = [7.2, 3.4]
+size = [1.2, 1.0]
+height_m = 1.0
+"""
+
+
+def corridor(folder: Path) -> Path:
+    """CORRIDOR written as a scenario file in `folder`, for `--scenario`."""
+    path = Path(folder) / "corridor.toml"
+    path.write_text(CORRIDOR)
+    return path
+
+
+class SimClock:
+    """The newest sim time [s] the bus's clock carried, as a bystander sees it."""
+
+    def __init__(self, bus):
+        from zenav.common.protocol import messages
+        from zenav.common.protocol.codec import decode
+        from zenav.common.protocol.topics import TOPICS
+
+        self.s = 0.0
+
+        def on(raw: bytes) -> None:
+            self.s = max(self.s, messages.stamp_ns(decode(raw, TOPICS["clock"].msgtype)) * 1e-9)
+
+        bus.subscribe("clock", on)
+
+    def wait_for(self, sim_s: float, timeout_s: float, proc=None) -> bool:
+        """True once sim time reaches `sim_s`; False after `timeout_s` wall or when `proc` ended."""
+        deadline = time.monotonic() + timeout_s
+        while self.s < sim_s:
+            if time.monotonic() > deadline or (proc is not None and proc.poll() is not None):
+                return False
+            time.sleep(0.02)
+        return True

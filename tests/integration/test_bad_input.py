@@ -26,7 +26,7 @@ from zenav.common.recording.reader import read_mcap
 from zenav.common.protocol.topics import DEFAULT_DRIVE, TOPICS, inputs_of
 from zenav.common.runtime.logs import RateLimitedLog
 from zenav.common.runtime.spawn import free_port
-from tests.integration.runs import pids_of
+from tests.integration.runs import corridor, pids_of
 from tests.samples import sample
 
 REPO = Path(__file__).resolve().parents[2]
@@ -96,7 +96,7 @@ def test_bad_input_on_every_topic_is_dropped_and_the_run_carries_on(tmp_path):
     out = tmp_path / "fuzz"
     env = dict(os.environ, RERUN_ANALYTICS="0")
     proc = subprocess.Popen([sys.executable, "-m", "zenav.processes.supervisor", "run", "--out", str(out),
-                             "--quiet", "--listen", f"tcp/127.0.0.1:{port}"], cwd=REPO, env=env,
+                             "--quiet", "--listen", f"tcp/127.0.0.1:{port}", "--scenario", str(corridor(tmp_path))], cwd=REPO, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     stop = threading.Event()
     sent = {"n": 0, "rounds": 0}  # rounds: whole corpora sent while every process was up

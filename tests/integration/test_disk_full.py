@@ -1,4 +1,4 @@
-"""The disk fills mid-run: `--out` on a 3 MB tmpfs (a default run records ~7.5 MB). The run goes on
+"""The disk fills mid-run: `--out` on a 1 MB tmpfs (the corridor's run records ~3.5 MB). The run goes on
 and ends cleanly, the supervisor says which recording stopped where, and every file it kept under
 a recording's own name reads (MCAP readers; `rerun rrd verify`); what could not be closed is kept
 as `*.partial*`.
@@ -16,9 +16,9 @@ import sys
 from zenav.common.protocol.codec import decode
 from zenav.common.recording.reader import read_mcap
 from tests.integration.runs import no_run_left_behind  # noqa: F401 - a fixture, autouse
-from tests.integration.runs import pids_of, rrd_verifies, start_run
+from tests.integration.runs import corridor, pids_of, rrd_verifies, start_run
 
-TMPFS = "size=3m"
+TMPFS = "size=1m"
 PROCESSES = ("sim", "estimator", "mapper", "planner", "controller")
 
 
@@ -29,7 +29,7 @@ def test_a_full_disk_stops_the_recordings_not_the_run(tmp_path):
     subprocess.run(["mount", "-t", "tmpfs", "-o", TMPFS, "tmpfs", str(small)], check=True)
     try:
         out = small / "run"
-        proc = start_run(out)
+        proc = start_run(out, "--scenario", str(corridor(tmp_path)))
         stdout, stderr = proc.communicate(timeout=400)
         assert proc.returncode == 0, stdout + stderr
         assert "Traceback" not in stdout + stderr, stderr
@@ -84,7 +84,7 @@ exit_process(0)
 
 def test_a_rerun_recording_on_a_full_disk_stops_without_hanging_its_process(tmp_path):
     assert os.geteuid() == 0, "this test mounts a tmpfs: run it as root (CI does)"
-    for attempt in range(4):
+    for attempt in range(3):
         small = tmp_path / f"small{attempt}"
         small.mkdir()
         subprocess.run(["mount", "-t", "tmpfs", "-o", "size=300k", "tmpfs", str(small)], check=True)

@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -21,9 +23,9 @@ from zenav.common.recording.recovery import mcap_is_complete, recover_mcap, reco
 from zenav.common.runtime.bus import Bus
 from zenav.common.runtime.spawn import free_port
 from tests.integration.runs import no_run_left_behind  # noqa: F401 - a fixture, autouse
-from tests.integration.runs import (DOWNSTREAM, AliveWatch, assert_recordings_whole, messages_on_disk,
-                                    pids_of, rrd_verifies, sigkill_the, start_run, wait_for_line,
-                                    wait_for_new_pid)
+from tests.integration.runs import (DOWNSTREAM, AliveWatch, SimClock, assert_recordings_whole,
+                                    messages_on_disk, pids_of, rrd_verifies, sigkill_the, start_run,
+                                    wait_for_line, wait_for_new_pid)
 
 SEEN_WITHIN_S = 0.5  # [s] wall: a SIGKILLed process's liveliness token is gone ("seen in ms")
 FIRST_BACKOFF_S = 0.5  # [s] the restart policy's first back-off (restart.py RESTART_BACKOFF_S)
@@ -43,34 +45,66 @@ def assert_mended(out: Path, name: str, summary: dict) -> None:
     assert rrd_verifies(out / f"{name}.rrd")
 
 
-@pytest.mark.parametrize("name", DOWNSTREAM)
-def test_a_killed_downstream_process_is_seen_restarted_and_rejoins_and_the_run_arrives(tmp_path, name):
-    out = tmp_path / f"kill_{name}"
+KILL_EVERY_SIM_S = 7.0  # [s] of sim time between the kills, from the first at 5 s: all while driving
+
+
+@dataclass
+class Kill:
+    killed_at: float  # [s] monotonic
+    respawned_at: float | None
+    gone_at: float | None  # when the bystander saw its liveliness token go
+
+
+@dataclass
+class KilledInTurn:
+    out: Path
+    stdout: str
+    stderr: str
+    returncode: int
+    kills: dict[str, Kill]
+
+
+@pytest.fixture(scope="module")
+def killed_in_turn(tmp_path_factory) -> KilledInTurn:
+    """One `default` run in which each downstream process is SIGKILLed in turn while the robot
+    drives (at 5, 12, 19, 26 s of sim time, each once the one before has rejoined): the four rows
+    of the fault table from one run instead of four."""
+    out = tmp_path_factory.mktemp("faults") / "kill_in_turn"
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     proc = start_run(out, "--listen", endpoint)
-    pattern = f"zenav.processes.{name} .*{out}"
+    kills: dict[str, Kill] = {}
     try:
         assert wait_for_line(out / "sim.log", "all processes ready", 120), "the run did not start"
         with Bus.open(connect=[endpoint]) as bus:
-            alive = AliveWatch(bus)
-            time.sleep(4.0)  # well into the drive
-            old = set(pids_of(pattern))
-            sigkill_the(name, out)
-            killed_at = time.monotonic()
-            new_pid = wait_for_new_pid(pattern, old, 10.0)
-            respawned_at = time.monotonic()
-            time.sleep(0.2)
-            gone_at = alive.gone_at(name, killed_at - 0.1)
+            alive, clock = AliveWatch(bus), SimClock(bus)
+            for i, name in enumerate(DOWNSTREAM):
+                assert clock.wait_for(5.0 + i * KILL_EVERY_SIM_S, 120, proc), f"no sim time to kill {name}"
+                pattern = f"zenav.processes.{name} .*{out}"
+                old = set(pids_of(pattern))
+                sigkill_the(name, out)
+                killed_at = time.monotonic()
+                new_pid = wait_for_new_pid(pattern, old, 10.0)
+                respawned_at = time.monotonic() if new_pid is not None else None
+                assert wait_for_line(out / f"{name}.log", "joining the run at tick", 60), name
+                kills[name] = Kill(killed_at, respawned_at, alive.gone_at(name, killed_at - 0.1))
         stdout, stderr = proc.communicate(timeout=400)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert gone_at is not None and gone_at - killed_at < SEEN_WITHIN_S, (gone_at, killed_at)
-    assert new_pid is not None, "no restart"
-    assert FIRST_BACKOFF_S <= respawned_at - killed_at < FIRST_BACKOFF_S + RESPAWN_SLACK_S
-    assert f"{name} vanished" in stderr and f"restart 1/3 in {FIRST_BACKOFF_S:.1f} s" in stderr, stderr
-    assert f"{name} rejoined; goal re-sent" in stderr, stderr
+    return KilledInTurn(out, stdout, stderr, proc.returncode, kills)
+
+
+@pytest.mark.parametrize("name", DOWNSTREAM)
+def test_a_killed_downstream_process_is_seen_restarted_and_rejoins_and_the_run_arrives(killed_in_turn, name):
+    run, kill = killed_in_turn, killed_in_turn.kills[name]
+    out, stdout, stderr = run.out, run.stdout, run.stderr
+    assert kill.gone_at is not None and kill.gone_at - kill.killed_at < SEEN_WITHIN_S, kill
+    assert kill.respawned_at is not None, "no restart"
+    assert FIRST_BACKOFF_S <= kill.respawned_at - kill.killed_at < FIRST_BACKOFF_S + RESPAWN_SLACK_S
+    assert f"{name} vanished" in stderr, stderr
+    assert f"{name} exited (code -9); restart 1/3 in {FIRST_BACKOFF_S:.1f} s" in stderr, stderr
+    assert re.search(rf"(\w+, )*{name}(, \w+)* rejoined; goal re-sent", stderr), stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["outcome"] == "arrived" and summary["collisions"] == 0, stdout + stderr
     # the restarted instance rejoined at the current tick: it published what the process owns from
@@ -90,7 +124,7 @@ def test_a_killed_downstream_process_is_seen_restarted_and_rejoins_and_the_run_a
     assert_recordings_whole(out)
     if name == "mapper":  # its map and map_odom, so the drive pose stays where it was
         assert "resumed the map and map_odom from the checkpoint" in (out / "mapper.log").read_text()
-    assert summary["reached_goal"] and proc.returncode == 0, stdout + stderr
+    assert summary["reached_goal"] and run.returncode == 0, stdout + stderr
 
 
 TWO_GOALS = """

@@ -1,7 +1,7 @@
 """A controller or estimator gone in a lockstep run: the process is stopped (SIGSTOP, so no restart
 comes), sim time stops with the robot standing still; after the sim's 10 s wall timeout its
 watchdog brakes that tick within the deceleration limit; the hung process is then SIGKILLed, is
-restarted and the run reaches the goal."""
+restarted and the run reaches the goal. Both in one run, one after the other."""
 
 from __future__ import annotations
 
@@ -10,6 +10,8 @@ import os
 import signal
 import threading
 import time
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,7 +26,7 @@ from zenav.common.runtime.spawn import free_port
 from zenav.common.scenario.load import load
 from zenav.processes.sim.shell import LOCKSTEP_TIMEOUT_S
 from tests.integration.runs import no_run_left_behind  # noqa: F401 - a fixture, autouse
-from tests.integration.runs import assert_recordings_whole, pids_of, start_run, wait_for_line
+from tests.integration.runs import SimClock, assert_recordings_whole, pids_of, start_run, wait_for_line
 
 STOPPED_FOR_S = LOCKSTEP_TIMEOUT_S + 1.5  # [s] wall: past the sim's timeout, with its re-sends
 SETTLE_S = 0.5  # [s] wall after the stop for what was in flight to land
@@ -58,29 +60,56 @@ def sim_speeds(path) -> dict[int, float]:
     return out
 
 
-@pytest.mark.parametrize("name", ["controller", "estimator"])
-def test_a_process_gone_in_lockstep_stops_time_then_the_watchdog_brakes(tmp_path, name):
-    robot = load("default").robot
-    out = tmp_path / f"stop_{name}"
+STOPPED = ("controller", "estimator")  # in this order, in one run
+
+
+@dataclass
+class Stops:
+    out: Path
+    stdout: str
+    stderr: str
+    returncode: int
+    frozen: dict[str, list]  # name -> what the bus carried while it was stopped
+
+
+@pytest.fixture(scope="module")
+def stopped_in_turn(tmp_path_factory) -> Stops:
+    """One `default` run: the controller stopped (SIGSTOP) at 4 s of sim time for STOPPED_FOR_S,
+    then SIGKILLed; once its restart has rejoined and the robot driven 4 s more, the estimator
+    likewise."""
+    out = tmp_path_factory.mktemp("lockstep") / "stop_in_turn"
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     proc = start_run(out, "--listen", endpoint)
+    frozen = {}
     try:
         assert wait_for_line(out / "sim.log", "all processes ready", 120), "the run did not start"
         with Bus.open(connect=[endpoint]) as bus:
-            tap = GroundTruthTap(bus)
-            time.sleep(4.0)  # cruising
-            [pid] = pids_of(f"zenav.processes.{name} .*{out}")
-            os.kill(pid, signal.SIGSTOP)
-            stopped_at = time.monotonic()
-            time.sleep(STOPPED_FOR_S)
-            frozen = tap.between(stopped_at + SETTLE_S, stopped_at + LOCKSTEP_TIMEOUT_S - 0.5)
-            os.kill(pid, signal.SIGKILL)  # a hung process killed: the supervisor restarts it
+            tap, clock = GroundTruthTap(bus), SimClock(bus)
+            at_s = 4.0  # cruising
+            for name in STOPPED:
+                assert clock.wait_for(at_s, 120, proc), f"no sim time to stop {name}"
+                [pid] = pids_of(f"zenav.processes.{name} .*{out}")
+                os.kill(pid, signal.SIGSTOP)
+                stopped_at = time.monotonic()
+                time.sleep(STOPPED_FOR_S)
+                frozen[name] = tap.between(stopped_at + SETTLE_S, stopped_at + LOCKSTEP_TIMEOUT_S - 0.5)
+                os.kill(pid, signal.SIGKILL)  # a hung process killed: the supervisor restarts it
+                assert wait_for_line(out / f"{name}.log", "joining the run at tick", 60), name
+                at_s = clock.s + 4.0
         stdout, stderr = proc.communicate(timeout=400)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert proc.returncode == 0, stdout + stderr
+    return Stops(out, stdout, stderr, proc.returncode, frozen)
+
+
+@pytest.mark.parametrize("name", STOPPED)
+def test_a_process_gone_in_lockstep_stops_time_then_the_watchdog_brakes(stopped_in_turn, name):
+    robot = load("default").robot
+    run, frozen = stopped_in_turn, stopped_in_turn.frozen[name]
+    out, stdout, stderr = run.out, run.stdout, run.stderr
+    assert run.returncode == 0, stdout + stderr
     assert f"{name} exited (code -9); restart 1/3" in stderr, stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["reached_goal"] and summary["collisions"] == 0
@@ -90,9 +119,11 @@ def test_a_process_gone_in_lockstep_stops_time_then_the_watchdog_brakes(tmp_path
     assert len({r[1] for r in frozen}) == 1, sorted({r[1] for r in frozen})
     assert np.ptp([r[2] for r in frozen]) == 0 and np.ptp([r[3] for r in frozen]) == 0
     # then the watchdog braked that tick, within the deceleration limit, and the sim ticked on
-    line = next(ln for ln in (out / "sim.log").read_text().splitlines() if "watchdog brakes" in ln)
-    tick = int(line.split("no cmd_vel for tick ")[1].split()[0])
-    assert tick == frozen[0][1] + 1 or tick == frozen[0][1], (tick, frozen[0][1])
+    braked_ticks = [int(ln.split("no cmd_vel for tick ")[1].split()[0])
+                    for ln in (out / "sim.log").read_text().splitlines() if "watchdog brakes" in ln]
+    ticks = [t for t in braked_ticks if t in (frozen[0][1], frozen[0][1] + 1)]
+    assert ticks, (braked_ticks, frozen[0][1])
+    tick = ticks[0]  # the first: its successor may be braked too while the restart comes up
     v = sim_speeds(out / "sim.mcap")
     braked = (v[tick] - v[tick + 1]) / DT_S
     print(f"{name} gone: tick {tick} braked by the watchdog, {v[tick]:.3f} -> {v[tick + 1]:.3f} m/s "

@@ -12,6 +12,8 @@ import sys
 import time
 from pathlib import Path
 
+from tests.integration.runs import corridor
+
 REPO = Path(__file__).resolve().parents[2]
 ENV = dict(os.environ, RERUN_ANALYTICS="0")
 
@@ -57,14 +59,15 @@ class TwoHosts:
 def test_sim_on_another_host_reaches_the_goal_through_a_2_s_link_cut(tmp_path):
     assert os.geteuid() == 0, "this test makes network namespaces: run it as root (CI does)"
     out = tmp_path / "two_hosts"
+    scenario = str(corridor(tmp_path))
     with TwoHosts() as hosts:
         endpoint = f"tcp/{hosts.addr_a}:7447"
         supervisor = hosts.popen(hosts.a, "-m", "zenav.processes.supervisor", "run", "--out", str(out),
-                                 "--quiet", "--listen", endpoint,
+                                 "--quiet", "--listen", endpoint, "--scenario", scenario,
                                  "--processes", "estimator,mapper,planner,controller")
         time.sleep(2.0)
         sim = hosts.popen(hosts.b, "-m", "zenav.processes.sim", "--connect", endpoint, "--listen",
-                          f"tcp/{hosts.addr_b}:0", "--scenario", "default", "--out", str(out))
+                          f"tcp/{hosts.addr_b}:0", "--scenario", scenario, "--out", str(out))
         try:
             # the sim started by hand logs to its terminal; that it is driving shows in its MCAP
             deadline = time.monotonic() + 120

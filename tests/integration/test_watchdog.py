@@ -25,7 +25,7 @@ from zenav.common.recording.recovery import mcap_is_complete
 from zenav.common.protocol.topics import TOPICS
 from zenav.processes.sim.core import WATCHDOG_DECEL_SHARE
 from zenav.common.runtime.spawn import free_port
-from tests.integration.runs import sigkill_the, wait_for_line
+from tests.integration.runs import corridor, sigkill_the, wait_for_line
 
 REPO = Path(__file__).resolve().parents[2]
 ENV = dict(os.environ, RERUN_ANALYTICS="0")
@@ -74,12 +74,12 @@ def gt_from_mcap(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_the_watchdog_stops_the_robot_within_the_decel_limit_when_the_controller_is_killed(tmp_path):
-    robot = load("default").robot
-    cruise = load("default").controller.cruise_speed_mps
+    robot = load(corridor(tmp_path)).robot
+    cruise = load(corridor(tmp_path)).controller.cruise_speed_mps
     out = tmp_path / "watchdog"
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     proc = subprocess.Popen([sys.executable, "-m", "zenav.processes.supervisor", "run", "--realtime",
-                             "--scenario", "default", "--listen", endpoint, "--out", str(out), "--quiet"],
+                             "--scenario", str(corridor(tmp_path)), "--listen", endpoint, "--out", str(out), "--quiet"],
                             cwd=REPO, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert wait_for_line(out / "sim.log", "all processes ready", 120), "the run did not start"
