@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 import threading
@@ -21,11 +20,10 @@ from zenav.common.protocol.clock import DT_S, ns_to_tick
 from zenav.common.protocol.codec import decode
 from zenav.common.scenario.load import load
 from zenav.common.recording.reader import read_mcap
-from zenav.common.recording.recovery import mcap_is_complete
 from zenav.common.protocol.topics import TOPICS
 from zenav.processes.sim.core import WATCHDOG_DECEL_SHARE
 from zenav.common.runtime.spawn import free_port
-from tests.integration.runs import corridor, sigkill_the, wait_for_line
+from tests.integration.runs import assert_recordings_whole, corridor, rerun_cli, sigkill_the, wait_for_line
 
 REPO = Path(__file__).resolve().parents[2]
 ENV = dict(os.environ, RERUN_ANALYTICS="0")
@@ -150,16 +148,9 @@ def test_the_watchdog_stops_the_robot_within_the_decel_limit_when_the_controller
 
     # every recording is whole, decodes, and passes rerun's check (the killed controller's recovered)
     assert "controller.mcap" in summary["recovered_recordings"]
-    rerun = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
-    assert rerun, "the rerun CLI ships with rerun-sdk and must be on PATH"
     mcaps = sorted(out.glob("*.mcap"))
     assert {p.stem for p in mcaps} >= {"sim", "estimator", "mapper", "planner", "controller", "controller.1"}
-    for path in mcaps:
-        assert mcap_is_complete(path), path
-        n_msgs = 0
-        for topic, msgtype, _, raw in read_mcap(path):
-            decode(raw, msgtype)
-            n_msgs += 1
-        assert n_msgs > 0, path
-        check = subprocess.run([rerun, "mcap", "check", str(path)], capture_output=True, text=True)
+    assert_recordings_whole(out)
+    for path in mcaps:  # and rerun's own MCAP check
+        check = subprocess.run([rerun_cli(), "mcap", "check", str(path)], capture_output=True, text=True)
         assert check.returncode == 0, check.stdout + check.stderr
