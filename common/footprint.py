@@ -18,7 +18,6 @@ import functools
 import math
 
 import numpy as np
-from scipy.ndimage import distance_transform_edt
 
 from zenav.common.grid import LETHAL, GridSpec
 
@@ -45,6 +44,10 @@ def distance_field(cost: np.ndarray, resolution_m: float) -> np.ndarray:
     The exact transform measures centre to centre; a whole cell diagonal is taken off, half for the
     obstacle being anywhere in its lethal cell, half for the query point being anywhere in its own.
     """
+    # imported here, not at the top: the controller and the summary use this module's rectangle
+    # helpers alone and need not load scipy for them
+    from scipy.ndimage import distance_transform_edt
+
     lethal = cost == LETHAL
     if not lethal.any():
         return np.full(cost.shape, 1e3)

@@ -15,7 +15,6 @@ Across runs (seeds) the averages are independent and the band uses their count.
 from __future__ import annotations
 
 import numpy as np
-from scipy.stats import chi2
 
 from zenav.common.geometry import wrap_angle
 
@@ -37,8 +36,12 @@ def nees_series(gt: np.ndarray, est: np.ndarray, cov: np.ndarray) -> np.ndarray:
 
 def average_band(n_samples: float, dof: int = DOF, p: float = BAND_PROBABILITY) -> tuple[float, float]:
     """The two-sided p band of the mean of n independent chi2(dof) samples."""
+    # chi2(dof n).ppf, as scipy.stats computes it, without loading scipy.stats itself; imported
+    # here so that importing the summary loads no scipy at all
+    from scipy.special import gammaincinv
+
     n = max(float(n_samples), 1e-9)
-    lo, hi = chi2.ppf([(1 - p) / 2, (1 + p) / 2], dof * n) / n
+    lo, hi = 2 * gammaincinv(dof * n / 2, np.array([(1 - p) / 2, (1 + p) / 2])) / n
     return float(lo), float(hi)
 
 

@@ -138,23 +138,64 @@ def ground_truth_grid(scenario, resolution_m: float, z_range_m: tuple[float, flo
 def reachable_free(scenario, resolution_m: float = 0.05) -> np.ndarray:
     """bool (H, W): cells where the robot's centre may be, i.e. farther than its inscribed radius
     from anything it can hit (obstacles up to its top, and the walls outside the floor)."""
-    from scipy import ndimage
-
     occupied = ground_truth_grid(scenario, resolution_m, (0.0, scenario.robot.height_m))
     padded = np.pad(occupied, 1, constant_values=True)  # the walls around the floor
-    # distance [m] from each cell centre to the nearest occupied centre; half a cell is the
-    # discretisation error of that centre rule, so it is given back
-    dist = ndimage.distance_transform_edt(~padded) * resolution_m
-    return (dist >= scenario.robot.inscribed_radius_m - resolution_m / 2)[1:-1, 1:-1]
+    # a cell is blocked when an occupied centre lies nearer than this [m] to its own centre; half a
+    # cell is the discretisation error of that centre rule, so it is given back
+    need = scenario.robot.inscribed_radius_m - resolution_m / 2
+    return ~_near(padded, resolution_m, need)[1:-1, 1:-1]
+
+
+def _near(occupied: np.ndarray, resolution_m: float, reach_m: float) -> np.ndarray:
+    """bool (H, W): cells whose centre lies less than reach_m [m] from an occupied cell's centre.
+
+    The occupied grid dilated by every cell offset (dx, dy) with hypot * resolution < reach: the
+    same cells as the Euclidean distance transform's `distance * resolution < reach`, in numpy
+    alone, so that loading a scenario (every process does) needs no scipy."""
+    h, w = occupied.shape
+    near = np.zeros_like(occupied)
+    k = max(int(reach_m / resolution_m) + 1, 0)
+    for dy in range(-k, k + 1):
+        for dx in range(-k, k + 1):
+            if abs(dx) >= w or abs(dy) >= h or not math.sqrt(dx * dx + dy * dy) * resolution_m < reach_m:
+                continue
+            # near[r, c] |= occupied[r + dy, c + dx] where both lie on the grid
+            near[max(-dy, 0):h - max(dy, 0), max(-dx, 0):w - max(dx, 0)] |= \
+                occupied[max(dy, 0):h - max(-dy, 0), max(dx, 0):w - max(-dx, 0)]
+    return near
+
+
+def _regions(free: np.ndarray) -> np.ndarray:
+    """int (H, W): 0 off the free cells, else a label that two free cells share exactly when a
+    4-connected path of free cells joins them (scipy.ndimage.label's regions, numbered otherwise).
+
+    Horizontal runs of free cells are joined where they touch the run above (union-find over the
+    runs), so the Python work grows with the number of runs, not of cells."""
+    h, w = free.shape
+    starts = free & ~np.pad(free, ((0, 0), (1, 0)))[:, :-1]  # a run starts right of a non-free cell
+    run = np.cumsum(starts.ravel()).reshape(h, w) * free  # run ids 1..n; 0 off the free cells
+    parent = list(range(int(run.max()) + 1))
+
+    def root(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    both = free[:-1] & free[1:]
+    n = len(parent)
+    for pair in np.unique(run[:-1][both] * n + run[1:][both]).tolist():  # the touching run pairs
+        ra, rb = root(pair // n), root(pair % n)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    return np.array([root(a) for a in range(len(parent))])[run]
 
 
 def unreachable_goal(scenario, resolution_m: float = 0.05) -> int | None:
     """Index of the first goal the robot cannot drive to from the pose before it (the start, then
     each goal in turn) over the ground-truth floor, or None when every one is reachable."""
-    from scipy import ndimage
-
     free = reachable_free(scenario, resolution_m)
-    labels, _ = ndimage.label(free)  # 4-connected regions of free floor
+    labels = _regions(free)  # 4-connected regions of free floor
 
     def region(x: float, y: float) -> int:
         col = min(int(x / resolution_m), free.shape[1] - 1)

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from zenav.common.geometry import wrap_angle
 
@@ -72,13 +72,14 @@ class Ekf:
         self.x = np.asarray(x0, dtype=float).copy()
         self.P = np.asarray(P0, dtype=float).copy()
         self.gate_probability = gate_probability
-        self._gate: dict[int, float] = {}  # chi2 quantile by dof, computed once: scipy's ppf is slow
+        self._gate: dict[int, float] = {}  # chi2 quantile by dof, computed once per dof
         self.last: Update | None = None
 
     def gate(self, dof: int) -> float:
         """The squared Mahalanobis distance beyond which a measurement of `dof` rows is an outlier."""
         if dof not in self._gate:
-            self._gate[dof] = float(chi2.ppf(self.gate_probability, df=dof))
+            # chi2(dof).ppf(p), as scipy.stats computes it, without loading scipy.stats itself
+            self._gate[dof] = float(2 * gammaincinv(dof / 2, self.gate_probability))
         return self._gate[dof]
 
     def predict(self, f, F: np.ndarray, Q: np.ndarray) -> None:

@@ -1,7 +1,6 @@
 """processes/estimator/ekf.py: the motion model and its Jacobian, the filter's predict and update
 against hand-worked maths, the Joseph form, gating, angle wrapping."""
 
-import functools
 import math
 
 import numpy as np
@@ -11,7 +10,6 @@ from scipy.stats import chi2
 from zenav.common.geometry import wrap_angle
 from zenav.common.protocol.clock import DT_S
 from zenav.common.scenario.params import EkfParams
-from zenav.processes.estimator import ekf as ekf_module
 from zenav.processes.estimator.ekf import (
     H_GYRO,
     H_ODOM_RATES,
@@ -22,15 +20,6 @@ from zenav.processes.estimator.ekf import (
     unicycle,
     unicycle_jacobian,
 )
-
-
-class _CachedChi2:
-    """scipy's chi2 with ppf cached: the gate depends on (probability, df) only, and an uncached
-    ppf dominates 10,000 updates."""
-
-    @functools.cache
-    def ppf(self, q, df):
-        return chi2.ppf(q, df=df)
 
 
 def random_spd(rng, n: int, scale: float = 1.0) -> np.ndarray:
@@ -163,8 +152,14 @@ def test_joseph_update_keeps_P_symmetric_positive_definite_over_2000_random_upda
         np.linalg.cholesky(ekf.P)  # raises unless positive definite
 
 
-def test_joseph_update_keeps_P_symmetric_positive_definite_over_10000_random_steps(monkeypatch):
-    monkeypatch.setattr(ekf_module, "chi2", _CachedChi2())
+def test_the_gate_is_scipys_chi2_quantile_to_the_last_bit():
+    for p in (0.9999, 0.99, 0.5):
+        ekf = Ekf(np.zeros(N_STATE), np.eye(N_STATE), gate_probability=p)
+        for dof in range(1, 7):
+            assert ekf.gate(dof) == float(chi2.ppf(p, df=dof))
+
+
+def test_joseph_update_keeps_P_symmetric_positive_definite_over_10000_random_steps():
     rng = np.random.default_rng(3)
     p = EkfParams()
     Q = np.diag([p.q_xy_m2ps, p.q_xy_m2ps, p.q_yaw_rad2ps, p.q_v_m2ps3, p.q_w_rad2ps3,
