@@ -153,3 +153,68 @@ def due_inputs(inputs: list[Input], tick: int, since: int = 0) -> list[str]:
 def runs_at(process: str, tick: int) -> bool:
     """A process handles tick k when one of its scheduled outputs is due at k."""
     return any(t.due(tick) for t in published_by(process))
+
+
+# Sub-streams: a process that consumes a topic at fewer ticks than it is published subscribes to a
+# copy of it on an internal key (the topic's data key plus one chunk) that carries only the ticks
+# it consumes, plus every message sent again (a re-sent tick must reach everyone). They are never
+# recorded and declare no ROS 2 graph tokens: ROS 2 tools see the topics as before (a raw zenoh
+# subscriber to `0/carter/**` hears the sub-streams too; zenoh's access control does not admit a
+# verbatim `@` chunk, which no wildcard would match).
+RESENT = "zenav_resent"  # a sub-stream of the re-sent messages alone
+
+
+@dataclass(frozen=True)
+class Substream:
+    """The ticks `(k - phase) % period == 0` of a topic (period 0: none, re-sent messages only)."""
+
+    period: int
+    phase: int = 0
+
+    @property
+    def chunk(self) -> str:
+        return RESENT if self.period == 0 else f"zenav_every{self.period}at{self.phase}"
+
+    def carries(self, tick: int) -> bool:
+        return self.period > 0 and (tick - self.phase) % self.period == 0
+
+
+def cadence(process: str) -> Substream | None:
+    """The ticks a process runs at, when all its scheduled outputs share one period and phase."""
+    outs = {(t.period_ticks, t.phase % t.period_ticks) for t in published_by(process) if t.period_ticks}
+    return Substream(*outs.pop()) if len(outs) == 1 else None
+
+
+def marks_ticks(process: str, inputs: list[Input]) -> bool:
+    """Lockstep: an unlagged scheduled input is due at every tick the process runs, so the clock
+    adds nothing to tell a tick's start (the clock is then taken only when sent again)."""
+    runs = cadence(process)
+    return runs is not None and any(
+        i.lag == 0 and not i.latched and i.topic != "clock" and TOPICS[i.topic].period_ticks
+        and runs.period % TOPICS[i.topic].period_ticks == 0
+        and (runs.phase - TOPICS[i.topic].phase) % TOPICS[i.topic].period_ticks == 0 for i in inputs)
+
+
+def subscription(process: str, inputs: list[Input], topic_name: str, realtime: bool,
+                 external: tuple[str, ...] = ()) -> Substream | None:
+    """What `process` subscribes to for an input topic: the topic itself (None), or the sub-stream
+    of the ticks it consumes. Realtime takes the newest of everything, and a topic published by
+    an `external` process (a ROS 2 node in its place, which puts no sub-streams): the topic itself."""
+    t, runs = TOPICS[topic_name], cadence(process)
+    if realtime or runs is None or not t.period_ticks or t.publisher in external:
+        return None
+    if topic_name == "clock" and marks_ticks(process, inputs):
+        return Substream(0)
+    lags = {i.lag for i in inputs if i.topic == topic_name and not i.latched}
+    if len(lags) != 1 or runs.period <= t.period_ticks or runs.period % t.period_ticks:
+        return None
+    return Substream(runs.period, (runs.phase - lags.pop()) % runs.period)
+
+
+def substreams(topic_name: str) -> list[Substream]:
+    """Every sub-stream of a topic that some process may subscribe to (all drive modes, with and
+    without a 3D LiDAR): what its publisher puts besides the topic itself."""
+    found = {subscription(p, ins, topic_name, False)
+             for p in PROCESSES for d in DRIVE_MODES for pts in (False, True)
+             for ins in [inputs_of(p, d, pts)] if any(i.topic == topic_name for i in ins)}
+    return sorted(found - {None}, key=lambda s: (s.period, s.phase))

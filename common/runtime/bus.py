@@ -21,8 +21,9 @@ import zenoh
 
 from zenav.common.errors import BusError
 from zenav.common.protocol import ros2
-from zenav.common.protocol.codec import attachment
-from zenav.common.protocol.topics import DEFAULT_NAMESPACE, topic
+from zenav.common.protocol.clock import ns_to_tick
+from zenav.common.protocol.codec import attachment, peek_stamp_ns
+from zenav.common.protocol.topics import DEFAULT_NAMESPACE, Substream, substreams, topic
 
 HEALTH_PREFIX = "health"
 
@@ -51,20 +52,35 @@ def _host_of(endpoint: str) -> str:
 
 class Publisher:
     """A zenoh publisher that puts every payload with rmw_zenoh's attachment: a sequence number
-    counted from 1, the source timestamp (wall clock, ns since the Unix epoch) and its GID."""
+    counted from 1, the source timestamp (wall clock, ns since the Unix epoch) and its GID; and on
+    each of the topic's sub-streams (common/protocol/topics.py) the payloads it carries, read from
+    the stamp, and every payload sent again (stamped no later than the newest put)."""
 
-    __slots__ = ("_pub", "gid", "sequence")
+    __slots__ = ("_newest", "_pub", "_subs", "gid", "sequence")
 
-    def __init__(self, pub, gid: bytes):
+    def __init__(self, pub, gid: bytes, subs: list = ()):
         self._pub, self.gid, self.sequence = pub, gid, 0
+        self._subs = list(subs)  # (zenoh publisher, Substream)
+        self._newest = -1
 
     def put(self, payload: bytes) -> None:
         self.sequence += 1
-        self._pub.put(payload, attachment=attachment(self.sequence, time.time_ns(), self.gid))
+        att = attachment(self.sequence, time.time_ns(), self.gid)
+        self._pub.put(payload, attachment=att)
+        if self._subs:
+            ns = peek_stamp_ns(payload)
+            if ns is None:
+                return  # no stamp, no tick: garbage, which the topic itself still carries
+            tick = ns_to_tick(ns)
+            again, self._newest = tick <= self._newest, max(tick, self._newest)
+            for pub, sub in self._subs:
+                if again or sub.carries(tick):
+                    pub.put(payload, attachment=att)
 
     @property
-    def matching_status(self):
-        return self._pub.matching_status
+    def matched(self) -> bool:
+        """Some subscriber takes the topic or one of its sub-streams."""
+        return any(p.matching_status.matching for p in (self._pub, *(pub for pub, _ in self._subs)))
 
     @property
     def key_expr(self) -> str:
@@ -85,6 +101,7 @@ class Bus:
         self._keep: list = []  # subscribers are undeclared when garbage-collected
         # undeclared on close: a publisher dropped after its session closed stays allocated
         self._publishers: list = []
+        self._delivered: dict[str, list[int]] = {}  # topic -> [samples delivered]
         self._zid = str(session.zid())
         self._entities = 0  # entity ids within the node; the node itself is 0
         # zenav's health tokens: under the namespace (and the domain, when not the default one)
@@ -140,20 +157,38 @@ class Bus:
         return self._token(token) if self.node is not None else token
 
     def publisher(self, topic_name: str) -> Publisher:
+        """The topic's publisher, and one per sub-stream of it (no graph tokens for those)."""
         topic(topic_name)  # unknown names fail here, not silently on the wire
-        pub = self.session.declare_publisher(
-            self.wire_key(topic_name), congestion_control=zenoh.CongestionControl.BLOCK,
-            priority=zenoh.Priority.REAL_TIME, express=True)
-        self._publishers.append(pub)
-        return Publisher(pub, ros2.gid(self._endpoint(ros2.PUBLISHER, topic_name)))
+        key = self.wire_key(topic_name)
+        main = self._declare_publisher(key)
+        subs = [(self._declare_publisher(f"{key}/{s.chunk}"), s) for s in substreams(topic_name)]
+        return Publisher(main, ros2.gid(self._endpoint(ros2.PUBLISHER, topic_name)), subs)
 
-    def subscribe(self, topic_name: str, callback: Callable[[bytes], None]) -> None:
-        """Call `callback(payload_bytes)` on zenoh's thread for every sample on the topic."""
+    def _declare_publisher(self, key: str):
+        pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
+                                             priority=zenoh.Priority.REAL_TIME, express=True)
+        self._publishers.append(pub)
+        return pub
+
+    def subscribe(self, topic_name: str, callback: Callable[[bytes], None],
+                  substream: Substream | None = None) -> None:
+        """Call `callback(payload_bytes)` on zenoh's thread for every sample on the topic (on
+        `substream` of it: only the ticks that carries, and re-sent samples). Samples are counted
+        by topic (`deliveries`); the graph token names the topic either way."""
         topic(topic_name)
-        sub = self.session.declare_subscriber(self.wire_key(topic_name),
-                                              lambda sample: callback(sample.payload.to_bytes()))
-        self._keep.append(sub)
+        key = self.wire_key(topic_name) + ("" if substream is None else f"/{substream.chunk}")
+        count = self._delivered.setdefault(topic_name, [0])
+
+        def on_sample(sample) -> None:
+            count[0] += 1
+            callback(sample.payload.to_bytes())
+
+        self._keep.append(self.session.declare_subscriber(key, on_sample))
         self._endpoint(ros2.SUBSCRIPTION, topic_name)
+
+    def deliveries(self) -> dict[str, int]:
+        """Samples delivered to this bus's subscriptions so far, by topic."""
+        return {name: c[0] for name, c in self._delivered.items()}
 
     def declare_alive(self, process: str, prefix: str = HEALTH_PREFIX):
         """Liveliness token `<ns>/<prefix>/<process>`: it vanishes when the process dies or closes."""
@@ -206,7 +241,7 @@ def wait_until_matched(publishers, timeout_s: float) -> bool:
     """True once every publisher has a matching subscriber (a put before that is lost)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        if all(p.matching_status.matching for p in publishers):
+        if all(p.matched if isinstance(p, Publisher) else p.matching_status.matching for p in publishers):
             return True
         time.sleep(0.001)
     return False

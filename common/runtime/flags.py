@@ -73,6 +73,9 @@ def process_parser(name: str, doc: str) -> argparse.ArgumentParser:
     p.add_argument("--no-record", action="store_true", help="write no MCAP/Rerun output")
     p.add_argument("--instance", type=int, default=0,
                    help="restart count: instance N > 0 records to <name>.N.mcap/.rrd")
+    p.add_argument("--external", default="", metavar="NAME,...",
+                   help="processes a ROS 2 node stands in for (the supervisor's --external): "
+                        "their topics are taken whole, they put no zenav sub-streams")
     return p
 
 

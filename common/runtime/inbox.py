@@ -25,8 +25,17 @@ REPEAT_MIN_BYTES = 256
 class Inbox:
     """Holds decoded inputs by the tick that consumes them; thread-safe, fed by zenoh callbacks."""
 
-    def __init__(self, process: str, inputs: list[Input], realtime: bool, drops: RateLimitedLog):
+    def __init__(self, process: str, inputs: list[Input], realtime: bool, drops: RateLimitedLog,
+                 clock_waited: bool = True):
+        """`clock_waited` False (lockstep, a process whose unlagged inputs mark its every tick:
+        topics.marks_ticks): the clock comes only when sent again, and the first scheduled input
+        (by its stamp, lagged or not) fixes where the process joins, as the first clock does
+        otherwise; the newest stamp of them tells how far the run has gone."""
         self.process, self.inputs, self.realtime, self.drops = process, inputs, realtime, drops
+        self.clock_waited = clock_waited
+        self._waited = [i for i in inputs if clock_waited or i.topic != "clock"]
+        # the topics whose stamps tell which tick the run is at (the clock, or what stands in for it)
+        self._marks = {"clock"} | ({i.topic for i in inputs if not i.latched} if not clock_waited else set())
         self._by_topic: dict[str, list[Input]] = {}
         for i in inputs:
             self._by_topic.setdefault(i.topic, []).append(i)
@@ -100,9 +109,10 @@ class Inbox:
                 self.drops.drop(topic_name, f"stamp of tick {tick} is off its schedule")
                 return
             joined = False
-            if self.first_tick is None and topic_name == "clock":
-                # the first clock fixes where this process joins the run: 0 at a fresh start, the
-                # current tick after a restart (the sim re-sends the tick it is waiting on)
+            if self.first_tick is None and topic_name in self._marks:
+                # the first clock (or, without the clock, the first scheduled input) fixes where
+                # this process joins the run: 0 at a fresh start, the current tick after a restart
+                # (the sim re-sends the tick it is waiting on)
                 self.first_tick = self.next_tick = tick
                 joined = True
             base = self.next_tick if self.first_tick is not None else tick
@@ -110,12 +120,14 @@ class Inbox:
                 self.drops.drop(topic_name, f"stamp of tick {tick} is from the future (handling {base})")
                 return
             repeated = topic_name == "clock" and tick <= self._newest_clock
-            if topic_name == "clock":
+            if topic_name in self._marks:
                 self._newest_clock = max(self._newest_clock, tick)
             if repeated and self.last_handled >= 0:
                 # the sim re-sent a tick: someone is still waiting, maybe on our last output (a
                 # lagged one too); re-sending it is harmless, receivers keep the first copy
                 self._resend = True
+            if topic_name == "clock" and not self.clock_waited:
+                specs = ()  # it marks a tick and asks for re-sends; nothing waits for it
             for spec in specs:
                 k = tick + spec.lag
                 if self._takes(k):
@@ -174,7 +186,7 @@ class Inbox:
         inputs have been incomplete for GIVE_UP_AFTER_S, the tick is handed over with what is held
         and the missing names under "_missing": a dead producer never stalls its consumers.
         """
-        needed = due_inputs(self.inputs, tick, since=self.first_tick or 0)
+        needed = due_inputs(self._waited, tick, since=self.first_tick or 0)
         latched = [i.topic for i in self.inputs if i.latched]
         with self._cv:
             if self._waiting_since[0] != tick:

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 from zenav.common.errors import ZenavError
 from zenav.common.protocol.clock import tick_to_ns
-from zenav.common.protocol.topics import TOPICS, inputs_of, runs_at
+from zenav.common.protocol.topics import TOPICS, inputs_of, marks_ticks, runs_at, subscription
 from zenav.common.recording.blueprint import layout
 from zenav.common.recording.live import resolve_viewer
 from zenav.common.recording.sinks import McapSink, NullMcap, NullRerun, RerunSink
@@ -102,13 +102,21 @@ def run_process(name: str, doc: str, make_shell, argv=None) -> int:
     sys.setswitchinterval(5e-4)  # let zenoh callback threads in while the main thread computes
     ctx, mcap, stop = open_context(name, doc, argv)
     inputs = inputs_of(name, ctx.args.drive_with, points=ctx.scenario.sensors.lidar3d is not None)
-    inbox = Inbox(name, inputs, ctx.args.realtime, ctx.drops)
+    realtime = ctx.args.realtime
+    external = tuple(n for n in ctx.args.external.split(",") if n)
+    inbox = Inbox(name, inputs, realtime, ctx.drops, clock_waited=realtime or not marks_ticks(name, inputs))
+    if not inbox.clock_waited and ctx.args.instance == 0:
+        # a first instance is ready before the sim's first tick (the sim waits for everyone), so
+        # it joins at 0 as the first clock would say (the planner may hear the estimate of tick 3
+        # before the costmap of tick 0 that it takes then)
+        inbox.start_at(0)
     try:
         shell = make_shell(ctx)
         gc.freeze()  # nor is what the shell built (MuJoCo, OMPL, the cores)
         outbox = Outbox(ctx.bus, [t for t in TOPICS if TOPICS[t].publisher == name] + ["events"], mcap)
         for topic_name in {i.topic for i in inputs}:
-            ctx.bus.subscribe(topic_name, inbox.callback(topic_name))
+            ctx.bus.subscribe(topic_name, inbox.callback(topic_name),
+                              subscription(name, inputs, topic_name, realtime, external))
         stop_on_shutdown_event(ctx.bus, stop, ctx.log)
         if not mesh_barrier(ctx.bus, name, stop, 30.0, ctx.log):
             return 1
@@ -164,7 +172,8 @@ def _loop(name, ctx, shell, inbox, outbox, stop) -> None:
 
 def write_stats(ctx: Context, published: int) -> None:
     """<stem>.stats.json in the run folder: counters, drops per topic, GC pauses, what the shell added."""
-    ctx.stats.update(published=published, dropped=ctx.drops.counts, gc_pauses=GC_PAUSES.figures())
+    ctx.stats.update(published=published, dropped=ctx.drops.counts, gc_pauses=GC_PAUSES.figures(),
+                     deliveries=ctx.bus.deliveries() if ctx.bus is not None else {})
     if ctx.drops.counts:
         ctx.log.warning("dropped inputs: %s", ctx.drops.counts)
     out = ctx.args.out

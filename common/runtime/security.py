@@ -23,7 +23,7 @@ from pathlib import Path
 
 from zenav.common.errors import ConfigError
 from zenav.common.protocol import ros2
-from zenav.common.protocol.topics import DEFAULT_NAMESPACE, PROCESSES, SUPERVISOR, TOPICS
+from zenav.common.protocol.topics import DEFAULT_NAMESPACE, PROCESSES, SUPERVISOR, TOPICS, substreams
 
 ROUTER = "router"  # the common name of `zenav router`'s certificate
 EVERYONE_PUBLISHES = ("events",)  # any process may announce (arrived, waypoint, shutdown, ...)
@@ -136,7 +136,8 @@ def owned_keys(namespace: str, domain_id: int) -> dict[str, list[str]]:
     keys = {p: [] for p in (*PROCESSES, SUPERVISOR)}
     for t in TOPICS.values():
         for owner in (keys if t.name in EVERYONE_PUBLISHES else [t.publisher]):
-            keys[owner].append(ros2.topic_key(domain_id, namespace, t.name, t.msgtype))
+            key = ros2.topic_key(domain_id, namespace, t.name, t.msgtype)
+            keys[owner] += [key, *(f"{key}/{s.chunk}" for s in substreams(t.name))]  # and its sub-streams
     return keys
 
 

@@ -245,6 +245,8 @@ class Supervisor:
         cmd = process_command(name, self.scenario.source, self.connect, a.drive_with, str(self.out),
                               self.rid, a.namespace, a.set, instance, a.seed, a.realtime, a.no_record,
                               a.domain_id, a.ros2, a.viewer) + child_flags(a)
+        if a.external:
+            cmd += ["--external", a.external]
         # realtime: the sim keeps the 60 Hz clock; the processes that follow it yield the CPU to it
         nice = REALTIME_NICE if a.realtime and name != "sim" else 0
         with open(self.out / f"{name}.log", "a" if instance else "w") as logf:  # the child keeps its copy
