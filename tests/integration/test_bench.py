@@ -33,3 +33,10 @@ def test_quick_bench_writes_every_figure_and_the_targets(tmp_path):
     assert not [k for k, v in res["ops"].items() if isinstance(v, dict) and "error" in v]
     assert len(res["targets"]) >= 5 and all("met" in t for t in res["targets"])
     assert "targets:" in result.stdout
+    # deliveries per tick from each process's stats: the mapper takes its 10 Hz inputs alone
+    d = res["deliveries"]
+    assert {"sim", "estimator", "mapper", "planner", "controller"} <= set(d["by_process"])
+    assert 0 < d["by_process"]["mapper"]["per_tick"]["median"] <= 0.5
+    assert d["by_process"]["estimator"]["cpu_us_per_delivery"]["median"] > 0
+    assert d["per_tick_all"]["median"] < 10
+    assert "zenoh deliveries per sim tick" in result.stdout

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 from zenav.common.runtime.flags import OneLineParser
 from zenav.processes.tools.bench import cores
+from zenav.processes.tools.bench.deliveries import deliveries_block
 from zenav.processes.tools.bench.hops import HOP_NAMESPACES, EchoPeer, echo_main
 from zenav.processes.tools.bench.pipeline import pipeline_block, realtime_soak, run_pipeline
 from zenav.processes.tools.bench.report import machine, table, targets
@@ -64,6 +65,7 @@ def _pipelines(res: dict, args, work: Path, extra: list[str], step) -> None:
             runs.append(run_pipeline(work, record, extra, on_recording=hook))
         res["pipeline"][label] = pipeline_block(runs)
     res["work"] = work_block(res)
+    res["deliveries"] = deliveries_block(res["pipeline"]["record"]["runs"], res["work"])
     rtf = res["pipeline"]["record"]["steady_rtf"]["median"]
     ceiling = get(res, "sim_alone", "bus_lockstep", "rtf", "median")
     res["pipeline"]["share_of_ceiling"] = rtf / ceiling if rtf and ceiling else None

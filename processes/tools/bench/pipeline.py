@@ -21,6 +21,7 @@ from zenav.common.protocol.clock import DT_S, ns_to_tick
 from zenav.common.protocol.codec import decode
 from zenav.common.protocol.topics import TOPICS
 from zenav.processes.tools import REPO
+from zenav.processes.tools.bench.deliveries import delivery_figures
 from zenav.processes.tools.bench.hops import bus_open_retry
 from zenav.processes.tools.bench.procfs import ProcSampler
 from zenav.processes.tools.bench.pyspy import collect_profiles, start_py_spy
@@ -109,6 +110,7 @@ def run_pipeline(workdir: Path, record: bool, extra: list[str] = (), py_spy: str
     if sup.returncode not in (0, 1) or "t_first" not in fig:
         res["log_tail"] = log[-2000:]
     res["processes"] = _process_figures(sampler, fig)
+    res["deliveries"] = delivery_figures(summary.get("process_stats") or {}, res["processes"])
     if spies:
         res["profile"] = collect_profiles(out, res["processes"], keep_profiles)
     if on_recording is not None and summary:

@@ -113,6 +113,19 @@ def _soak_and_work_lines(res: dict) -> list[str]:
     return lines
 
 
+def _delivery_lines(res: dict) -> list[str]:
+    d = res.get("deliveries")
+    if not isinstance(d, dict) or not d.get("by_process"):
+        return []
+    beyond = d.get("beyond_work_us_per_delivery")
+    lines = [f"zenoh deliveries per sim tick (recorded runs): all {_mm(d['per_tick_all'])}"
+             + ("" if beyond is None else f"; CPU beyond the processes' own work {beyond:.0f} us per delivery")]
+    for n, q in d["by_process"].items():
+        lines.append(f"  {n:>11}: {_mm(q['per_tick'])} per tick, {_mm(q['cpu_us_per_delivery'], '.0f')} us "
+                     "of its CPU per delivery")
+    return lines
+
+
 def _bus_lines(res: dict) -> list[str]:
     share = res["pipeline"].get("share_of_ceiling")
     lines = [f"sim alone over the bus (ceiling): {_mm(get(res, 'sim_alone', 'bus_lockstep', 'rtf'), '.1f')} x "
@@ -166,7 +179,8 @@ def table(res: dict) -> str:
     """The bench's figures as the printed table: median [min .. max] over repeats."""
     lines = [f"zenav bench on {res['machine']['cpu']} ({res['machine']['cores']} cores, load "
              f"{res['machine']['load_avg_at_start'][0]:.1f}), median [min .. max] over repeats"]
-    lines += _pipeline_lines(res) + _soak_and_work_lines(res) + _bus_lines(res) + _ops_lines(res["ops"])
+    lines += _pipeline_lines(res) + _soak_and_work_lines(res) + _delivery_lines(res) + _bus_lines(res)
+    lines += _ops_lines(res["ops"])
     lines += _target_lines(res) + _profile_lines(res)
     lines.append(f"bench wall time {res['bench_wall_s']:.0f} s")
     return "\n".join(lines)
