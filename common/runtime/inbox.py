@@ -13,11 +13,14 @@ from zenav.common.errors import CodecError, MessageRejected
 from zenav.common.protocol import codec, messages
 from zenav.common.protocol.clock import ns_to_tick
 from zenav.common.protocol.codec import decode
-from zenav.common.protocol.topics import TOPICS, Input, due_inputs, runs_at
+from zenav.common.protocol.topics import TOPICS, Input, due_inputs, inputs_of, runs_at
 from zenav.common.runtime.logs import RateLimitedLog
 
 FUTURE_WINDOW_TICKS = 600  # a stamp this far ahead of the tick being handled is bogus
 GIVE_UP_AFTER_S = 5.0  # [s] wall: an overtaken tick is handled without what is still missing
+# [s] wall: a lagged input the sim itself waits for (cmd_vel of k-1), still missing this long after
+# the rest of tick k came, never comes: the sim's watchdog braked k-1 without it
+SKIPPED_AFTER_S = 1.0
 # a payload longer than this that repeats the previous one but for its stamp is not decoded again
 REPEAT_MIN_BYTES = 256
 
@@ -46,6 +49,10 @@ class Inbox:
         self.first_tick: int | None = None  # the tick this process joined at (its first clock)
         self._newest_clock = -1
         self._waiting_since: tuple[int, float] = (-1, 0.0)
+        unlagged = {i.topic for i in inputs if i.lag == 0}
+        sim_waits = {i.topic for i in inputs_of("sim")}
+        self._skippable = {i.topic for i in inputs if i.lag > 0 and i.topic in sim_waits} - unlagged
+        self._rest_since: tuple[int, float] = (-1, 0.0)  # (tick, when all but those were held)
         self.next_tick = 0  # every tick below this one is handled
         self.last_handled = -1
         self._resend = False
@@ -197,7 +204,8 @@ class Inbox:
             missing = []
             if not ready:
                 overtaken = self._newest_clock > tick
-                if not overtaken or time.monotonic() - self._waiting_since[1] < GIVE_UP_AFTER_S:
+                given_up = overtaken and time.monotonic() - self._waiting_since[1] >= GIVE_UP_AFTER_S
+                if not given_up and not self._skipped(tick, needed, latched):
                     return None
                 missing = [n for n in needed if (n, tick) not in self._held]
                 missing += [n for n in latched if n not in self._latched]
@@ -210,6 +218,20 @@ class Inbox:
             self.last_handled = tick
             self.next_tick = tick + 1
             return out
+
+    def _skipped(self, tick: int, needed: list[str], latched: list[str]) -> bool:
+        """Only inputs the sim consumed at an earlier tick are missing (cmd_vel of k-1), the rest of
+        `tick` held for SKIPPED_AFTER_S: the sim is past that tick, so it had that input or its
+        watchdog braked without it, and a controller restarted meanwhile never sends it; waiting
+        for the sim to be overtaken would cost its 10 s timeout at every tick (call with the lock)."""
+        missing = [n for n in needed if (n, tick) not in self._held]
+        if not missing or any(n not in self._skippable for n in missing) or \
+                any(n not in self._latched for n in latched):
+            return False
+        now = time.monotonic()
+        if self._rest_since[0] != tick:
+            self._rest_since = (tick, now)
+        return now - self._rest_since[1] >= SKIPPED_AFTER_S
 
     def take_latest(self, timeout_s: float) -> tuple[int, dict] | None:
         """Realtime: on a clock newer than the last handled, at a tick this process runs at, the
