@@ -26,13 +26,15 @@ def test_quick_bench_writes_every_figure_and_the_targets(tmp_path):
         run = p["runs"][0]
         assert run["missing_ticks"] == 0 and run["ticks"] >= 5 * 60
         assert run["processes"]["mapper"]["peak_rss_mb"] > 0
+        together = run["memory_together"]  # shared libraries counted once in the PSS sum
+        assert 0 < together["peak_summed_pss_mb"] < together["summed_peak_rss_mb"], together
     assert res["pipeline"]["no_record"]["runs"][0]["sim_time_s"] > 0  # zenav run --no-record's own summary
     assert res["sim_alone"]["bus_lockstep"]["rtf"]["median"] > 0
     assert set(res["hop_latency"]) == {"raw_64B", "raw_1500B", "codec_twist", "codec_scan"}
     assert all(h["p50_us"]["median"] > 0 for h in res["hop_latency"].values())
     assert not [k for k, v in res["ops"].items() if isinstance(v, dict) and "error" in v]
     assert len(res["targets"]) >= 5 and all("met" in t for t in res["targets"])
-    assert "targets:" in result.stdout
+    assert "targets:" in result.stdout and "peak of the summed PSS" in result.stdout
     # deliveries per tick from each process's stats: the mapper takes its 10 Hz inputs alone
     d = res["deliveries"]
     assert {"sim", "estimator", "mapper", "planner", "controller"} <= set(d["by_process"])

@@ -253,6 +253,9 @@ def codec_us(n: int = 500) -> dict:
     return out
 
 
+WARM_UP_TICKS = 60  # one sim second, not timed
+
+
 def sim_compute_rtf(ticks: int = 600) -> dict:
     """SimCore.sense + step + building and encoding the tick's messages, no bus: sim s per CPU s."""
     from zenav.common.scenario.load import load
@@ -260,6 +263,9 @@ def sim_compute_rtf(ticks: int = 600) -> dict:
 
     sc = load("default")
     core = SimCore(sc, np.random.default_rng(sc.seed))
+    for _ in range(WARM_UP_TICKS):  # first encodes build the codec's types: a one-off, not per tick
+        _encode_frame(core, core.sense(with_scan=TOPICS["scan"].due(core.tick)))
+        core.step(0.5, 0.2)
     t_sense = t_step = t_msgs = 0.0
     for _ in range(ticks):
         k = core.tick

@@ -110,6 +110,7 @@ def run_pipeline(workdir: Path, record: bool, extra: list[str] = (), py_spy: str
     if sup.returncode not in (0, 1) or "t_first" not in fig:
         res["log_tail"] = log[-2000:]
     res["processes"] = _process_figures(sampler, fig)
+    res["memory_together"] = sampler.memory_together()
     res["deliveries"] = delivery_figures(summary.get("process_stats") or {}, res["processes"])
     if spies:
         res["profile"] = collect_profiles(out, res["processes"], keep_profiles)
@@ -190,6 +191,8 @@ def pipeline_block(runs: list[dict]) -> dict:
                             "cpu_s_total": spread([r["processes"].get(n, {}).get("cpu_s_total") for r in runs]),
                             "peak_rss_mb": spread([r["processes"].get(n, {}).get("peak_rss_mb") for r in runs])}
                         for n in names}
+    for k in ("summed_peak_rss_mb", "peak_summed_pss_mb"):
+        out[k] = spread([r.get("memory_together", {}).get(k) for r in runs])
     total = [sum(r["processes"][n]["cpu_s_per_sim_s"] or 0 for n in r["processes"]) for r in runs]
     out["cpu_s_per_sim_s_all"] = spread(total)
     # load-independent: the RTF this CPU use allows on this many idle cores, were it spread perfectly

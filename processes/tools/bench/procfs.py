@@ -41,7 +41,20 @@ def proc_sample(pid: int) -> dict | None:
     if name is None:
         return None  # not one of ours (a helper a library spawned, or a zombie)
     return {"name": name, "cpu_s": cpu, "rss_mb": mem.get("VmRSS", 0.0), "hwm_mb": mem.get("VmHWM", 0.0),
-            "threads": thread_cpu(pid)}
+            "pss_mb": pss_mb(pid), "threads": thread_cpu(pid)}
+
+
+def pss_mb(pid: int) -> float:
+    """The process's proportional set size [MB]: its private pages, plus each page it shares with
+    others divided by how many map it (so the six processes' shared libraries count once in a sum,
+    which their RSS counts six times); 0 where smaps_rollup cannot be read."""
+    try:
+        for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
+            if line.startswith("Pss:"):
+                return int(line.split()[1]) / 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0.0
 
 
 def thread_cpu(pid: int) -> dict[str, float]:
@@ -99,6 +112,18 @@ class ProcSampler(threading.Thread):
             return None
         (ta, ca), (tb, cb) = inside[0], inside[-1]
         return (cb - ca) * (t_b - t_a) / (tb - ta) if tb > ta else None
+
+    def memory_together(self) -> dict[str, float]:
+        """All sampled processes together: the sum of their peak RSS (what each alone held at most,
+        shared libraries counted in every process) and the peak over time of their summed PSS (the
+        memory they held at once, shared pages counted once)."""
+        peaks: dict[str, float] = {}
+        pss = [0.0]
+        for _, snap in self.timeline:
+            for name, smp in snap.items():
+                peaks[name] = max(peaks.get(name, 0.0), smp["hwm_mb"])
+            pss.append(sum(smp.get("pss_mb", 0.0) for smp in snap.values()))
+        return {"summed_peak_rss_mb": round(sum(peaks.values()), 1), "peak_summed_pss_mb": round(max(pss), 1)}
 
     def last(self, name: str) -> dict | None:
         """The latest sample of process `name`, or None when it was never seen."""

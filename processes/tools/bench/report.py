@@ -84,6 +84,8 @@ def _pipeline_lines(res: dict) -> list[str]:
                   f"{_mm(p['rtf_bound_idle_cores'], '.1f')} x on {res['machine']['cores']} idle cores",
                   f"  tick latency (observer) p50 {_mm(p['tick_latency_p50_ms'])} ms, p99 {_mm(p['tick_latency_p99_ms'])} ms; "
                   f"(sim's own) p50 {_mm(p['sim_tick_latency_p50_ms'])} ms, p99 {_mm(p['sim_tick_latency_p99_ms'])} ms"]
+        lines.append(f"  memory of all processes together: peak RSS summed {_mm(p['summed_peak_rss_mb'], '.0f')} MB "
+                     f"(shared libraries in each), peak of the summed PSS {_mm(p['peak_summed_pss_mb'], '.0f')} MB")
         for n, q in p["processes"].items():
             lines.append(f"  {n:>11}: {_mm(q['cpu_s_per_sim_s'], '.3f')} CPU s / sim s, "
                          f"peak {_mm(q['peak_rss_mb'], '.0f')} MB")
