@@ -30,6 +30,7 @@ from zenav.common.runtime.logs import GC_PAUSES, RateLimitedLog, setup_logging
 from zenav.common.runtime.outbox import Outbox
 from zenav.common.runtime.security import Link
 from zenav.common.runtime.signals import stop_on_shutdown_event, stop_on_signals
+from zenav.common.runtime.stand_in import external_processes
 from zenav.common.scenario.params import Scenario
 
 
@@ -79,6 +80,7 @@ def open_context(name: str, doc: str, argv) -> tuple[Context, object, threading.
     try:
         scenario = scenario_from_flags(args)
         args.viewer = resolve_viewer(args.viewer, args.no_record, log)
+        args.external = tuple(external_processes(args.external))  # checked as the supervisor does
         if args.out is not None and not args.no_record:
             args.out.mkdir(parents=True, exist_ok=True)
         bus = Bus.open(args.connect, args.listen, args.namespace, node=name, domain_id=args.domain_id,
@@ -103,7 +105,6 @@ def run_process(name: str, doc: str, make_shell, argv=None) -> int:
     ctx, mcap, stop = open_context(name, doc, argv)
     inputs = inputs_of(name, ctx.args.drive_with, points=ctx.scenario.sensors.lidar3d is not None)
     realtime = ctx.args.realtime
-    external = tuple(n for n in ctx.args.external.split(",") if n)
     inbox = Inbox(name, inputs, realtime, ctx.drops, clock_waited=realtime or not marks_ticks(name, inputs))
     if not inbox.clock_waited and ctx.args.instance == 0:
         # a first instance is ready before the sim's first tick (the sim waits for everyone), so
@@ -116,7 +117,7 @@ def run_process(name: str, doc: str, make_shell, argv=None) -> int:
         outbox = Outbox(ctx.bus, [t for t in TOPICS if TOPICS[t].publisher == name] + ["events"], mcap)
         for topic_name in {i.topic for i in inputs}:
             ctx.bus.subscribe(topic_name, inbox.callback(topic_name),
-                              subscription(name, inputs, topic_name, realtime, external))
+                              subscription(name, inputs, topic_name, realtime, ctx.args.external))
         stop_on_shutdown_event(ctx.bus, stop, ctx.log)
         if not mesh_barrier(ctx.bus, name, stop, 30.0, ctx.log):
             return 1
