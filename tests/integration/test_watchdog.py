@@ -37,6 +37,9 @@ STOP_SLACK_TICKS = 10
 # on its soft contacts (a one-tick peak ~1.4x the five-tick one). It must stay within the limit
 # itself, no tolerance: the watchdog brakes at WATCHDOG_DECEL_SHARE of it to leave room for that pitch.
 DECEL_HALF_WINDOW = 2
+# [ticks] of braking the window before the restart's first command must hold at least (0.25 s): enough
+# for the peak deceleration over 2 * DECEL_HALF_WINDOW + 1 ticks to reach the watchdog's rate
+BRAKE_SEEN_TICKS = 15
 
 
 class Tap:
@@ -107,8 +110,10 @@ def test_the_watchdog_stops_the_robot_within_the_decel_limit_when_the_controller
     assert proc.returncode == 0, stdout + stderr
     last_cmd = max(before)
 
-    # the restarted controller's first command comes after the robot stood still, so the stop below
-    # is the watchdog's alone
+    # the stop is the watchdog's alone until the restarted controller's first command; a restart can
+    # come before the robot stands still (the controller is up ~1.2 s after its kill), so up to that
+    # command the speed must stay under the watchdog's braking envelope, and must have stopped by its
+    # bound where the window reaches that far
     restarted = sorted(ns_to_tick(log_ns) for topic, _, log_ns, _ in read_mcap(out / "controller.1.mcap")
                        if topic.endswith("/cmd_vel"))
     assert restarted, "the restarted controller sent no cmd_vel"
@@ -119,22 +124,33 @@ def test_the_watchdog_stops_the_robot_within_the_decel_limit_when_the_controller
     v_brake = float(np.max(np.abs(gt[idx[last_cmd]:idx[last_cmd + timeout_ticks] + 1, 3])))
     assert v_brake >= 0.9 * cruise, f"not cruising when the commands stopped ({v_brake:.2f} m/s)"
     window = gt[idx[last_cmd]:idx[restarted[0]]]
-    still = np.flatnonzero(np.abs(window[:, 3]) < STOPPED_MPS)
-    assert len(still), f"the robot never stopped before the restart (min speed {np.abs(window[:, 3]).min():.3f})"
-    stop_ticks = int(still[0])
     watchdog_decel = WATCHDOG_DECEL_SHARE * robot.max_linear_decel_mps2
     bound_ticks = timeout_ticks + int(np.ceil(v_brake / watchdog_decel / DT_S)) + STOP_SLACK_TICKS
-    stop_m = float(np.hypot(*(window[stop_ticks, :2] - window[0, :2])))
-    assert stop_ticks <= bound_ticks, f"stopped {stop_ticks} ticks after the last cmd_vel (bound {bound_ticks})"
-    assert np.all(np.abs(window[stop_ticks:, 3]) < 2 * STOPPED_MPS), "the robot crept on after stopping"
+    assert len(window) >= timeout_ticks + BRAKE_SEEN_TICKS, \
+        f"the controller was back {len(window)} ticks after its last cmd_vel: too soon to see the watchdog brake"
+    late = np.arange(len(window)) - timeout_ticks - STOP_SLACK_TICKS
+    envelope = np.maximum(2 * STOPPED_MPS, v_brake - watchdog_decel * DT_S * np.clip(late, 0, None))
+    over = np.flatnonzero(np.abs(window[:, 3]) > envelope)
+    assert not len(over), (f"{abs(window[over[0], 3]):.3f} m/s {over[0]} ticks after the last cmd_vel, "
+                           f"above the watchdog's braking envelope ({envelope[over[0]]:.3f})")
+    still = np.flatnonzero(np.abs(window[:, 3]) < STOPPED_MPS)
+    if len(window) > bound_ticks:
+        assert len(still), f"the robot never stopped (min speed {np.abs(window[:, 3]).min():.3f})"
+    stop_ticks = int(still[0]) if len(still) else None
+    if stop_ticks is not None:
+        assert stop_ticks <= bound_ticks, f"stopped {stop_ticks} ticks after the last cmd_vel (bound {bound_ticks})"
+        assert np.all(np.abs(window[stop_ticks:, 3]) < 2 * STOPPED_MPS), "the robot crept on after stopping"
+    stop_m = float(np.hypot(*(window[-1 if stop_ticks is None else stop_ticks, :2] - window[0, :2])))
 
     # deceleration over the watchdog's window, from ground-truth speed (a central difference)
     v = window[:, 3] * np.sign(window[0, 3])
     n = DECEL_HALF_WINDOW
     decel = -(v[2 * n:] - v[:-2 * n]) / (2 * n * DT_S)
     peak = float(decel.max())
-    print(f"watchdog: last cmd_vel tick {last_cmd}, v {v_brake:.3f} m/s, stopped after {stop_ticks} ticks "
-          f"({stop_ticks * DT_S:.3f} s, bound {bound_ticks * DT_S:.3f} s) and {stop_m:.3f} m; peak decel "
+    stopped = (f"stopped after {stop_ticks} ticks ({stop_ticks * DT_S:.3f} s" if stop_ticks is not None else
+               f"at {abs(window[-1, 3]):.3f} m/s after {len(window)} ticks ({len(window) * DT_S:.3f} s")
+    print(f"watchdog: last cmd_vel tick {last_cmd}, v {v_brake:.3f} m/s, {stopped}, "
+          f"bound {bound_ticks * DT_S:.3f} s) and {stop_m:.3f} m; peak decel "
           f"{peak:.3f} m/s^2 (limit {robot.max_linear_decel_mps2}); restart's first cmd_vel tick {restarted[0]}")
     assert peak <= robot.max_linear_decel_mps2, f"braked at {peak:.2f} m/s^2"
     assert peak >= 0.9 * watchdog_decel, f"the watchdog hardly braked ({peak:.2f} m/s^2)"
