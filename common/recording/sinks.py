@@ -280,6 +280,38 @@ def _layout(blueprint):
         stream.disconnect()
 
 
+class HeldRerun:
+    """A process's Rerun logging, held back while a tick is handled: what the shell logs during its
+    on_tick is done, in order, once the tick's messages are out (release), so the processes
+    downstream, and the sim behind them, never wait on Rerun. Outside hold()..release() every call
+    goes straight through."""
+
+    def __init__(self, sink):
+        self.sink = sink
+        self._held: list | None = None
+
+    def hold(self) -> None:
+        self._held = []
+
+    def release(self) -> None:
+        held, self._held = self._held, None
+        for name, args, kwargs in held or ():
+            getattr(self.sink, name)(*args, **kwargs)
+
+    def __getattr__(self, name: str):
+        attr = getattr(self.sink, name)
+        if not callable(attr) or name == "close":
+            return attr
+
+        def call(*args, **kwargs):
+            if self._held is None:
+                return attr(*args, **kwargs)
+            self._held.append((name, args, kwargs))
+            return None
+
+        return call
+
+
 class NullRerun:
     """Do-nothing stand-in when recording is off, so nodes log unconditionally."""
 

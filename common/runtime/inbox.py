@@ -57,6 +57,10 @@ class Inbox:
         self.last_handled = -1
         self._resend = False
         self._want: tuple | None = None  # (tick, names, latched names) take() waits for
+        self._completed_by: str | None = None  # the input that completed the tick take() waits for
+        # lockstep: wall ms from asking for a tick to holding all of it, by the input that came last
+        # ("held": all were there already); what a process waits on, for the stats and the bench
+        self.waits: dict[str, list[float]] = {}
 
     def callback(self, topic_name: str):
         msgtype = TOPICS[topic_name].msgtype
@@ -143,6 +147,8 @@ class Inbox:
             # the main thread is woken only when the tick it waits for is complete (or it waits to
             # join): not once per input, each wake-up costs a GIL hand-over
             if joined or self._complete(self._want):
+                if self._want is not None and self._completed_by is None:
+                    self._completed_by = topic_name
                 self._cv.notify_all()
 
     def _store_newest(self, topic_name: str, tick: int, msg) -> None:
@@ -198,9 +204,13 @@ class Inbox:
         with self._cv:
             if self._waiting_since[0] != tick:
                 self._waiting_since = (tick, time.monotonic())
+                self._completed_by = None
             want = self._want = (tick, needed, latched)
             ready = self._cv.wait_for(lambda: self._complete(want), timeout_s)
             self._want = None
+            if ready:
+                waited_ms = (time.monotonic() - self._waiting_since[1]) * 1e3
+                self.waits.setdefault(self._completed_by or "held", []).append(waited_ms)
             missing = []
             if not ready:
                 overtaken = self._newest_clock > tick
@@ -218,6 +228,15 @@ class Inbox:
             self.last_handled = tick
             self.next_tick = tick + 1
             return out
+
+    def wait_figures(self) -> dict[str, dict[str, float]]:
+        """Per input that came last: ticks, and the wall wait's p50 / p99 / max and total."""
+        with self._cv:
+            waits = {k: sorted(v) for k, v in self.waits.items()}
+        return {k: {"ticks": len(v), "p50_ms": round(v[len(v) // 2], 3),
+                    "p99_ms": round(v[min(len(v) - 1, int(0.99 * len(v)))], 3),
+                    "max_ms": round(v[-1], 3), "total_s": round(sum(v) / 1e3, 3)}
+                for k, v in waits.items()}
 
     def _skipped(self, tick: int, needed: list[str], latched: list[str]) -> bool:
         """Only inputs the sim consumed at an earlier tick are missing (cmd_vel of k-1), the rest of

@@ -21,7 +21,7 @@ from zenav.common.protocol.clock import tick_to_ns
 from zenav.common.protocol.topics import TOPICS, inputs_of, marks_ticks, runs_at, subscription
 from zenav.common.recording.blueprint import layout
 from zenav.common.recording.live import resolve_viewer
-from zenav.common.recording.sinks import McapSink, NullMcap, NullRerun, RerunSink
+from zenav.common.recording.sinks import HeldRerun, McapSink, NullMcap, NullRerun, RerunSink
 from zenav.common.runtime.barrier import mesh_barrier
 from zenav.common.runtime.bus import Bus
 from zenav.common.runtime.flags import process_parser, record_stem, scenario_from_flags
@@ -103,6 +103,7 @@ def run_process(name: str, doc: str, make_shell, argv=None) -> int:
     """main() of estimator, mapper, planner and controller."""
     sys.setswitchinterval(5e-4)  # let zenoh callback threads in while the main thread computes
     ctx, mcap, stop = open_context(name, doc, argv)
+    ctx.rerun = HeldRerun(ctx.rerun)  # a tick's Rerun logs go after its messages (_loop)
     inputs = inputs_of(name, ctx.args.drive_with, points=ctx.scenario.sensors.lidar3d is not None)
     realtime = ctx.args.realtime
     inbox = Inbox(name, inputs, realtime, ctx.drops, clock_waited=realtime or not marks_ticks(name, inputs))
@@ -124,6 +125,7 @@ def run_process(name: str, doc: str, make_shell, argv=None) -> int:
         _loop(name, ctx, shell, inbox, outbox, stop)
         return 0
     finally:
+        ctx.stats["waits"] = inbox.wait_figures()  # lockstep: what each tick waited on, last to come
         write_stats(ctx, outbox.published if "outbox" in locals() else 0)
         mcap.close()
         ctx.rerun.close()
@@ -163,10 +165,13 @@ def _loop(name, ctx, shell, inbox, outbox, stop) -> None:
                 continue
         ns = tick_to_ns(tick)
         ctx.rerun.set_tick(tick)
+        ctx.rerun.hold()
         outbox.new_tick()
         for topic_name, msg in shell.on_tick(tick, inputs):
             outbox.publish(topic_name, msg, ns, defer=True)
+        # nobody waits for the tick's MCAP writes and Rerun logs: they go once its messages are out
         outbox.record()
+        ctx.rerun.release()
         tick += 1
     ctx.stats["resent"] = resent
 

@@ -212,6 +212,11 @@ def _timing_stats(ctx: Context, timing: _Timing) -> None:
         # tick latency: clock k sent -> cmd_vel k held, wall time
         lat_ms = np.array(timing.latencies) * 1e3
         ctx.stats["tick_latency_ms"] = _percentiles(lat_ms, (50, 90, 99))
+        # by the tick's place in the map period (0: scan ticks, the mapper's and the controller's
+        # collision guard; 3: the planner's): which part of the schedule the slow ticks are
+        phase = np.arange(len(lat_ms)) % SCAN_PERIOD
+        ctx.stats["tick_latency_by_phase_ms"] = {
+            str(p): _percentiles(lat_ms[phase == p], (50, 99)) for p in range(SCAN_PERIOD) if np.any(phase == p)}
         ctx.stats["loop_wall_s"] = round(time.monotonic() - timing.wall0, 3)
     if timing.behind:
         # realtime: how far behind the 60 Hz schedule each clock went out, by the sim's own clock

@@ -1,0 +1,45 @@
+"""What a lockstep tick waited on: the wall wait from asking for a tick to holding all of it, by the
+input that came last ("held" when all were there already); the stats and the bench report it."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+from zenav.common.protocol.clock import tick_to_ns
+from zenav.common.protocol.codec import encode
+from zenav.common.protocol.topics import TOPICS, inputs_of
+from zenav.common.runtime.inbox import Inbox
+from zenav.common.runtime.logs import RateLimitedLog
+from tests.samples import sample
+
+LATE_S = 0.2
+
+
+def feed(box: Inbox, name: str, tick: int) -> None:
+    box.callback(name)(encode(sample(name, tick_to_ns(tick)), TOPICS[name].msgtype))
+
+
+def test_a_tick_s_wait_is_put_down_to_the_input_that_came_last():
+    box = Inbox("estimator", inputs_of("estimator"), False, RateLimitedLog(logging.getLogger("test")),
+                clock_waited=False)
+    box.start_at(10)
+    for name, k in (("odom", 11), ("imu", 11), ("cmd_vel", 10)):
+        feed(box, name, k)
+    assert box.take(11, 1.0) is not None  # all held before asking: no wait
+    feed(box, "odom", 12)
+    feed(box, "cmd_vel", 11)
+    late = threading.Timer(LATE_S, feed, (box, "imu", 12))
+    late.start()
+    t0 = time.monotonic()
+    got = None
+    while got is None:  # as the process loop asks: short takes, the wait counted from the first
+        got = box.take(12, 0.05)
+    waited_s = time.monotonic() - t0
+    late.join()
+    figures = box.wait_figures()
+    assert set(figures) == {"held", "imu"}, figures
+    assert figures["held"]["ticks"] == 1 and figures["held"]["max_ms"] < 50
+    assert figures["imu"]["ticks"] == 1
+    assert 0.9 * LATE_S * 1e3 <= figures["imu"]["max_ms"] <= waited_s * 1e3 + 1
