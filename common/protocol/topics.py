@@ -73,7 +73,7 @@ _TOPICS = [
     Topic("goal_pose", "geometry_msgs/msg/PoseStamped", SUPERVISOR, None),
     # `plan` changes only on a replan, but lockstep needs to know when to wait for it, so the planner
     # publishes its current plan at the map rate (the same path until it replans), half a period
-    # after each costmap (see PIPELINE_LAG).
+    # after each costmap (see PIPELINE_LAG and PLAN_LAG).
     Topic("plan", "nav_msgs/msg/Path", "planner", SCAN_PERIOD, phase=SCAN_PERIOD // 2),
     Topic("cmd_vel", "geometry_msgs/msg/TwistStamped", "controller", 1),
 ]
@@ -91,10 +91,14 @@ def published_by(process: str) -> list[Topic]:
     return [t for t in _TOPICS if t.publisher == process]
 
 
-# The planner uses the costmap of 3 ticks ago and the controller the plan of 3 ticks ago (50 ms
-# each, about what a real robot's planning stack adds): the mapper and planner then work beside the
-# sim -> estimator -> controller loop instead of inside it, and the schedule stays static.
+# The planner uses the costmap of 3 ticks ago (50 ms), and the controller the plan of PLAN_LAG ticks
+# ago (100 ms, 150 ms after the costmap it was made on: what a real robot's planning stack adds):
+# the mapper and planner then work beside the sim -> estimator -> controller loop instead of inside
+# it, and the schedule stays static. The plan's lag is sized to the planner's budget: an OMPL query
+# takes 20-60 ms, which three lockstep ticks (~2-4 ms each) did not cover, so the controller (and the
+# sim behind it) waited on OMPL; six ticks leave it twice that.
 PIPELINE_LAG = SCAN_PERIOD // 2
+PLAN_LAG = SCAN_PERIOD
 
 
 @dataclass(frozen=True)
@@ -134,7 +138,7 @@ def inputs_of(process: str, drive_with: str = DEFAULT_DRIVE, points: bool = Fals
         "planner": [Input("clock"), Input("costmap", lag=lag), *corr, Input(estimate),
                     Input("goal_pose", latched=True)],
         # scan (and points): the controller's collision guard
-        "controller": [Input("clock"), Input(estimate), Input("plan", lag=lag), *corr,
+        "controller": [Input("clock"), Input(estimate), Input("plan", lag=PLAN_LAG), *corr,
                        Input("goal_pose", latched=True), Input("scan")]
         + ([Input("points")] if points else []),
     }

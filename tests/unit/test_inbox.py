@@ -13,7 +13,7 @@ from zenav.common.protocol.clock import tick_to_ns
 from zenav.common.protocol.codec import decode, encode, peek_stamp_ns
 from zenav.common.runtime.inbox import FUTURE_WINDOW_TICKS, Inbox
 from zenav.common.runtime.logs import RateLimitedLog
-from zenav.common.protocol.topics import PROCESSES, TOPICS, inputs_of
+from zenav.common.protocol.topics import PLAN_LAG, PROCESSES, TOPICS, inputs_of
 from tests.samples import sample
 
 
@@ -69,19 +69,20 @@ def test_a_plan_sent_again_is_restamped_not_decoded_and_a_changed_one_is_decoded
     again = encode(messages.path_message(tick_to_ns(9), poses), "nav_msgs/msg/Path")
     cb(first)
     cb(again)
-    a, b = box._held[("plan", 6)], box._held[("plan", 12)]  # the controller takes the plan 3 ticks late
+    late = PLAN_LAG  # the controller takes the plan PLAN_LAG ticks late
+    a, b = box._held[("plan", 3 + late)], box._held[("plan", 9 + late)]
     assert b.poses is a.poses and messages.stamp_ns(b) == tick_to_ns(9)
     assert encode(b, "nav_msgs/msg/Path") == again
     moved = np.ones((30, 4))
     moved[7, 0] = 2.0
     cb(encode(messages.path_with_z(tick_to_ns(15), moved), "nav_msgs/msg/Path"))
-    c = box._held[("plan", 18)]
+    c = box._held[("plan", 15 + late)]
     assert c.poses is not a.poses and c.poses[7].pose.position.x == 2.0
     # a NaN in a pose of a repeat that is not a repeat is still caught
     bad = messages.path_with_z(tick_to_ns(21), moved)
     bad.poses[3].pose.position.y = float("inf")
     cb(encode(bad, "nav_msgs/msg/Path"))
-    assert box.drops.counts["plan"] == 1 and ("plan", 24) not in box._held
+    assert box.drops.counts["plan"] == 1 and ("plan", 21 + late) not in box._held
 
 
 def test_the_sim_joins_at_tick_0_without_a_clock_and_takes_the_cmd_vel_stamped_k():

@@ -8,6 +8,7 @@ from zenav.common.protocol.topics import (
     DRIVE_MODES,
     ESTIMATE_MODES,
     PIPELINE_LAG,
+    PLAN_LAG,
     PROCESSES,
     SCAN_PERIOD,
     TOPICS,
@@ -89,7 +90,7 @@ def test_inputs_of_each_process():
         ("clock", 0, False), ("costmap", PIPELINE_LAG, False), ("map_odom", PIPELINE_LAG, False),
         ("estimate/dead_reckoning", 0, False), ("goal_pose", 0, True)]
     assert names("controller") == [("clock", 0, False), ("estimate/ekf", 0, False),
-                                   ("plan", PIPELINE_LAG, False), ("map_odom", PIPELINE_LAG, False),
+                                   ("plan", PLAN_LAG, False), ("map_odom", PIPELINE_LAG, False),
                                    ("goal_pose", 0, True),
                                    ("scan", 0, False)]  # scan: the collision guard
     assert names("controller", points=True)[-1] == ("points", 0, False)
@@ -156,15 +157,17 @@ def test_planner_waits_for_the_costmap_of_pipeline_lag_ticks_before():
     assert due_inputs(inputs, SCAN_PERIOD) == ["clock", "estimate/ekf"]
 
 
-def test_controller_waits_for_the_plan_only_pipeline_lag_ticks_after_each_plan():
+def test_controller_waits_for_the_plan_only_plan_lag_ticks_after_each_plan():
     inputs = inputs_of("controller")
     plan_ticks = [k for k in TICKS if "plan" in due_inputs(inputs, k)]
-    assert plan_ticks == [k + PIPELINE_LAG for k in TICKS
-                          if topic("plan").due(k) and k + PIPELINE_LAG <= TICKS[-1]]
+    assert plan_ticks == [k + PLAN_LAG for k in TICKS
+                          if topic("plan").due(k) and k + PLAN_LAG <= TICKS[-1]]
     assert due_inputs(inputs, 1) == ["clock", "estimate/ekf"]
-    assert due_inputs(inputs, SCAN_PERIOD) == ["clock", "estimate/ekf", "plan", "scan"]
-    # the map correction of the same costmap tick the planner used, on the planner's ticks
-    assert due_inputs(inputs, PLAN_PHASE) == ["clock", "estimate/ekf", "map_odom"]
+    assert due_inputs(inputs, SCAN_PERIOD) == ["clock", "estimate/ekf", "scan"]
+    # the plan of k-6 and the map correction of the same costmap tick the planner used (k-3), on the
+    # planner's ticks: the plan's budget is a whole planner period
+    assert PLAN_LAG == SCAN_PERIOD
+    assert due_inputs(inputs, PLAN_PHASE + SCAN_PERIOD) == ["clock", "estimate/ekf", "plan", "map_odom"]
 
 
 def test_mapper_waits_for_the_scan_only_on_scan_ticks():
