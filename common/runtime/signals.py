@@ -25,6 +25,10 @@ def on_stop_signals(*events: threading.Event) -> None:
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+    # a process started from a thread that blocks them (a Ray worker's task thread) inherits the
+    # block: a stop, and the SIGINT a dead parent sends (spawn.die_with_parent), would then stay
+    # pending for ever and the process outlive its run
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, signal.SIGTERM))
 
 
 def stop_on_signals() -> threading.Event:
