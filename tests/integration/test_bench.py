@@ -42,3 +42,11 @@ def test_quick_bench_writes_every_figure_and_the_targets(tmp_path):
     assert d["by_process"]["estimator"]["cpu_us_per_delivery"]["median"] > 0
     assert d["per_tick_all"]["median"] < 10
     assert "zenoh deliveries per sim tick" in result.stdout
+    # where the lockstep ticks go: latency by map phase, and what each process waited on; the
+    # controller's ticks wait mostly on the estimate (the chain), the planner's on the costmap
+    rec = res["pipeline"]["record"]["runs"][0]
+    assert set(rec["sim_tick_latency_by_phase_ms"]) == {str(p) for p in range(6)}
+    waits = rec["waits"]
+    assert {"estimator", "mapper", "planner", "controller"} <= set(waits)
+    assert waits["controller"]["estimate/ekf"]["ticks"] > waits["controller"].get("plan", {"ticks": 0})["ticks"]
+    assert "what the ticks waited on" in result.stdout and "tick latency by map phase" in result.stdout

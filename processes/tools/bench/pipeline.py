@@ -106,6 +106,11 @@ def run_pipeline(workdir: Path, record: bool, extra: list[str] = (), py_spy: str
            # realtime: the sim's own measure of how far behind schedule its clocks went out
            "sim_behind_schedule_ms": get(summary, "process_stats", "sim", "behind_schedule_ms"),
            "sim_late_ticks": get(summary, "process_stats", "sim", "late_ticks"),
+           # lockstep: the sim's tick latency by the tick's place in the map period, and what each
+           # process's ticks waited on (by the input that came last), recorded runs only
+           "sim_tick_latency_by_phase_ms": get(summary, "process_stats", "sim", "tick_latency_by_phase_ms"),
+           "waits": {n: s["waits"] for n, s in (summary.get("process_stats") or {}).items()
+                     if isinstance(s, dict) and s.get("waits")},
            **{k: v for k, v in fig.items() if not k.startswith("t_")}}
     if sup.returncode not in (0, 1) or "t_first" not in fig:
         res["log_tail"] = log[-2000:]

@@ -128,6 +128,26 @@ def _delivery_lines(res: dict) -> list[str]:
     return lines
 
 
+def _wait_lines(res: dict) -> list[str]:
+    """Where lockstep ticks go, from the first recorded run: the sim's tick latency by map phase
+    (0: scan ticks; 3: planner ticks) and, per process, what its ticks waited on longest."""
+    runs = get(res, "pipeline", "record", "runs") or []
+    run = runs[0] if runs else {}
+    lines = []
+    phases = run.get("sim_tick_latency_by_phase_ms")
+    if isinstance(phases, dict) and phases:
+        lines.append("tick latency by map phase (sim's own, one recorded run; p50 / p99 ms): "
+                     + ", ".join(f"{k}: {v['p50']:.1f} / {v['p99']:.1f}" for k, v in sorted(phases.items())))
+    waits = run.get("waits") or {}
+    if waits:
+        lines.append("what the ticks waited on, by the input that came last (ticks, wall s waited, max ms):")
+        for n, by in sorted(waits.items()):
+            top = sorted(by.items(), key=lambda kv: -kv[1]["total_s"])[:3]
+            lines.append(f"  {n:>11}: " + ", ".join(f"{t} {w['ticks']} ({w['total_s']:.2f} s, max {w['max_ms']:.0f})"
+                                                  for t, w in top))
+    return lines
+
+
 def _bus_lines(res: dict) -> list[str]:
     share = res["pipeline"].get("share_of_ceiling")
     lines = [f"sim alone over the bus (ceiling): {_mm(get(res, 'sim_alone', 'bus_lockstep', 'rtf'), '.1f')} x "
@@ -181,7 +201,8 @@ def table(res: dict) -> str:
     """The bench's figures as the printed table: median [min .. max] over repeats."""
     lines = [f"zenav bench on {res['machine']['cpu']} ({res['machine']['cores']} cores, load "
              f"{res['machine']['load_avg_at_start'][0]:.1f}), median [min .. max] over repeats"]
-    lines += _pipeline_lines(res) + _soak_and_work_lines(res) + _delivery_lines(res) + _bus_lines(res)
+    lines += _pipeline_lines(res) + _soak_and_work_lines(res) + _delivery_lines(res) + _wait_lines(res)
+    lines += _bus_lines(res)
     lines += _ops_lines(res["ops"])
     lines += _target_lines(res) + _profile_lines(res)
     lines.append(f"bench wall time {res['bench_wall_s']:.0f} s")
