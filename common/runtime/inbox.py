@@ -187,6 +187,12 @@ class Inbox:
         tick, needed, latched = want
         return all((n, tick) in self._held for n in needed) and all(n in self._latched for n in latched)
 
+    def newest_tick(self) -> int:
+        """The newest tick the run is known to have reached: the newest stamp of the inputs that
+        mark ticks (the clock, or what stands in for it); -1 before any."""
+        with self._cv:
+            return self._newest_clock
+
     def wait_first_tick(self, timeout_s: float) -> int | None:
         with self._cv:
             self._cv.wait_for(lambda: self.first_tick is not None, timeout_s)

@@ -33,6 +33,9 @@ from zenav.common.runtime.signals import stop_on_shutdown_event, stop_on_signals
 from zenav.common.runtime.stand_in import external_processes
 from zenav.common.scenario.params import Scenario
 
+# [s] wall: told to stop, a process waits this long at most for each tick the run reached (_drain)
+DRAIN_WAIT_S = 0.5
+
 
 def run_and_exit(main) -> None:
     """`python -m zenav.processes.<name>`: run main(), print any crash, then leave with exit_process (a
@@ -155,25 +158,53 @@ def _loop(name, ctx, shell, inbox, outbox, stop) -> None:
                 if inbox.take_resend_request():
                     resent += outbox.resend()
                 continue
-        missing = inputs.pop("_missing", [])
-        if missing:
-            ctx.drops.drop("ticks", f"tick {tick} overtaken without {', '.join(missing)}")
-            # an input of this very tick is gone: nothing sound to compute; a lagged one (published
-            # before this process joined, or by a producer that died) the shell does without
-            if any(i.topic in missing and i.lag == 0 and not i.latched for i in inbox.inputs):
-                tick += 1
-                continue
-        ns = tick_to_ns(tick)
-        ctx.rerun.set_tick(tick)
-        ctx.rerun.hold()
-        outbox.new_tick()
-        for topic_name, msg in shell.on_tick(tick, inputs):
-            outbox.publish(topic_name, msg, ns, defer=True)
-        # nobody waits for the tick's MCAP writes and Rerun logs: they go once its messages are out
-        outbox.record()
-        ctx.rerun.release()
+        _handle(ctx, shell, inbox, outbox, tick, inputs)
         tick += 1
+    if not ctx.args.realtime and tick is not None:
+        _drain(name, ctx, shell, inbox, outbox, tick)
     ctx.stats["resent"] = resent
+
+
+def _handle(ctx, shell, inbox, outbox, tick: int, inputs: dict) -> None:
+    """One tick: the shell's outputs published, then their MCAP writes and the Rerun logs."""
+    missing = inputs.pop("_missing", [])
+    if missing:
+        ctx.drops.drop("ticks", f"tick {tick} overtaken without {', '.join(missing)}")
+        # an input of this very tick is gone: nothing sound to compute; a lagged one (published
+        # before this process joined, or by a producer that died) the shell does without
+        if any(i.topic in missing and i.lag == 0 and not i.latched for i in inbox.inputs):
+            return
+    ns = tick_to_ns(tick)
+    ctx.rerun.set_tick(tick)
+    ctx.rerun.hold()
+    outbox.new_tick()
+    for topic_name, msg in shell.on_tick(tick, inputs):
+        outbox.publish(topic_name, msg, ns, defer=True)
+    # nobody waits for the tick's MCAP writes and Rerun logs: they go once its messages are out
+    outbox.record()
+    ctx.rerun.release()
+
+
+def _drain(name, ctx, shell, inbox, outbox, tick: int) -> None:
+    """Lockstep, told to stop: the ticks the run had reached then (the newest stamp heard) that this
+    process has not handled are still handled, each once its inputs are in (at most DRAIN_WAIT_S
+    each). The sim waits for nobody's last outputs: the mapper, a few ticks behind it, would
+    otherwise leave the run's last scans out of its recording, or not, as the shutdown happened to
+    fall. Ticks the run goes on to (a process stopped alone) are not waited for."""
+    drained, until = 0, inbox.newest_tick()
+    while True:
+        while not runs_at(name, tick):
+            tick += 1
+        if tick > until:
+            break
+        inputs = inbox.take(tick, DRAIN_WAIT_S)
+        if inputs is None:
+            ctx.log.info("stopping with tick %d incomplete", tick)
+            break
+        _handle(ctx, shell, inbox, outbox, tick, inputs)
+        drained += 1
+        tick += 1
+    ctx.stats["drained_ticks"] = drained
 
 
 def write_stats(ctx: Context, published: int) -> None:

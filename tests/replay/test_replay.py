@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from zenav.common.protocol.topics import TOPICS
 from zenav.common.recording.compare import topic_hashes
 from zenav.common.recording.reader import load_run, to_toml
 from zenav.common.recording.versions import version_drift
@@ -104,6 +105,10 @@ def test_lockstep_runs_repeat_the_golden_message_for_message_and_another_seed_do
     ref, same, other = load_run(golden), load_run(tmp_path / "same"), load_run(tmp_path / "other")
     last = same.last_tick("clock")
     assert last == 90
+    # told to stop, each process still handles the ticks the run reached (loop._drain): the mapper,
+    # which the sim does not wait for, records the scan of the last tick too, the planner its last
+    assert same.last_tick("map") == same.last_tick("costmap") == last
+    assert same.last_tick("plan") == max(k for k in range(last + 1) if TOPICS["plan"].due(k))
 
     def hashes(rec):  # the time limit only moves the timeout event; everything else is compared
         return {t: topic_hashes({k: v for k, v in ticks.items() if k <= last})
