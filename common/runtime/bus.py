@@ -28,8 +28,13 @@ from zenav.common.protocol.topics import DEFAULT_NAMESPACE, Substream, substream
 HEALTH_PREFIX = "health"
 
 
-def session_config(connect: Iterable[str] = (), listen: Iterable[str] = (), link=None) -> zenoh.Config:
-    """`link`: common/runtime/security.py's Link (TLS, access control, client mode), or None."""
+def session_config(connect: Iterable[str] = (), listen: Iterable[str] = (), link=None,
+                   shared_memory: bool = False) -> zenoh.Config:
+    """`link`: common/runtime/security.py's Link (TLS, access control, client mode), or None.
+    `shared_memory`: zenoh's shared-memory transport between local peers (its default is on). Off
+    unless asked: it maps ~17 MB per peer it talks to for payloads over 3 KiB, and pays only from
+    a few hundred kB (a 600 kB round trip 0.35 ms against 1.1 ms; the 66 kB costmap 64 against 107
+    us): a 3D LiDAR's clouds or camera images, not the default robot's scans and maps."""
     connect, listen = list(connect), list(listen)
     if not listen:
         host = _host_of(connect[0]) if connect else "127.0.0.1"
@@ -39,6 +44,7 @@ def session_config(connect: Iterable[str] = (), listen: Iterable[str] = (), link
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("listen/endpoints", json.dumps(listen))
     conf.insert_json5("connect/endpoints", json.dumps(connect))
+    conf.insert_json5("transport/shared_memory/enabled", json.dumps(shared_memory))
     if link is not None:
         link.apply(conf, connect, listen)
     return conf
@@ -112,11 +118,13 @@ class Bus:
     @classmethod
     def open(cls, connect: Iterable[str] = (), listen: Iterable[str] = (),
              namespace: str = DEFAULT_NAMESPACE, connect_timeout_s: float = 5.0, node: str | None = None,
-             domain_id: int = ros2.DEFAULT_DOMAIN_ID, router: str | None = None, link=None) -> Bus:
-        """`router`: an rmw_zenoh router's endpoint (`--ros2`), connected to besides `connect`."""
+             domain_id: int = ros2.DEFAULT_DOMAIN_ID, router: str | None = None, link=None,
+             shared_memory: bool = False) -> Bus:
+        """`router`: an rmw_zenoh router's endpoint (`--ros2`), connected to besides `connect`;
+        `shared_memory`: see session_config."""
         connect = list(connect) + ([router] if router else [])
         try:
-            session = zenoh.open(session_config(connect, listen, link))
+            session = zenoh.open(session_config(connect, listen, link, shared_memory))
         except zenoh.ZError as exc:
             raise BusError(f"cannot open zenoh session (listen {list(listen) or 'ephemeral'}): {exc}; "
                            "pick a free port or another --listen endpoint") from exc

@@ -87,7 +87,8 @@ def open_context(name: str, doc: str, argv) -> tuple[Context, object, threading.
         if args.out is not None and not args.no_record:
             args.out.mkdir(parents=True, exist_ok=True)
         bus = Bus.open(args.connect, args.listen, args.namespace, node=name, domain_id=args.domain_id,
-                       router=args.ros2, link=Link.from_args(args, name))
+                       router=args.ros2, link=Link.from_args(args, name),
+                       shared_memory=wants_shared_memory(scenario))
     except (ZenavError, OSError) as exc:
         print(f"zenav {name}: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
@@ -100,6 +101,12 @@ def open_context(name: str, doc: str, argv) -> tuple[Context, object, threading.
     gc.callbacks.append(GC_PAUSES)
     gc.freeze()  # what start-up built (modules, the typestore, the scenario) is never garbage
     return ctx, mcap, stop_on_signals()
+
+
+def wants_shared_memory(scenario: Scenario) -> bool:
+    """zenoh's shared memory only where payloads are large enough to gain from it (bus.session_config):
+    a 3D LiDAR's clouds, camera images."""
+    return scenario.sensors.lidar3d is not None or scenario.sensors.camera is not None
 
 
 def run_process(name: str, doc: str, make_shell, argv=None) -> int:
