@@ -111,6 +111,7 @@ class Inbox:
         with self._cv:
             if specs[0].latched:
                 self._latched[topic_name] = msg
+                self._note_completion(topic_name)
                 self._cv.notify_all()  # rare (goals); and take_latest waits on it too
                 return
             if self.realtime:
@@ -147,9 +148,13 @@ class Inbox:
             # the main thread is woken only when the tick it waits for is complete (or it waits to
             # join): not once per input, each wake-up costs a GIL hand-over
             if joined or self._complete(self._want):
-                if self._want is not None and self._completed_by is None:
-                    self._completed_by = topic_name
+                self._note_completion(topic_name)
                 self._cv.notify_all()
+
+    def _note_completion(self, topic_name: str) -> None:
+        """`topic_name` came last for the tick take() asks for, if it completed it (call with the lock)."""
+        if self._want is not None and self._completed_by is None and self._complete(self._want):
+            self._completed_by = topic_name
 
     def _store_newest(self, topic_name: str, tick: int, msg) -> None:
         """Realtime: keep the newest message per topic; one stamped far ahead of the newest clock
@@ -211,10 +216,11 @@ class Inbox:
             if self._waiting_since[0] != tick:
                 self._waiting_since = (tick, time.monotonic())
                 self._completed_by = None
+            # kept between the short takes of one tick, so what completes it meanwhile is noted
             want = self._want = (tick, needed, latched)
             ready = self._cv.wait_for(lambda: self._complete(want), timeout_s)
-            self._want = None
             if ready:
+                self._want = None
                 waited_ms = (time.monotonic() - self._waiting_since[1]) * 1e3
                 self.waits.setdefault(self._completed_by or "held", []).append(waited_ms)
             missing = []
@@ -225,6 +231,7 @@ class Inbox:
                     return None
                 missing = [n for n in needed if (n, tick) not in self._held]
                 missing += [n for n in latched if n not in self._latched]
+                self._want = None
             out = {n: self._held.pop((n, tick)) for n in needed if (n, tick) in self._held}
             out.update({n: self._latched[n] for n in latched if n in self._latched})
             if missing:

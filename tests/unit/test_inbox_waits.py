@@ -43,3 +43,16 @@ def test_a_tick_s_wait_is_put_down_to_the_input_that_came_last():
     assert figures["held"]["ticks"] == 1 and figures["held"]["max_ms"] < 50
     assert figures["imu"]["ticks"] == 1
     assert 0.9 * LATE_S * 1e3 <= figures["imu"]["max_ms"] <= waited_s * 1e3 + 1
+
+
+def test_an_input_that_comes_between_two_short_takes_is_still_the_one_waited_on():
+    box = Inbox("estimator", inputs_of("estimator"), False, RateLimitedLog(logging.getLogger("test")),
+                clock_waited=False)
+    box.start_at(10)
+    feed(box, "odom", 11)
+    feed(box, "cmd_vel", 10)
+    assert box.take(11, 0.05) is None  # the first short take times out
+    feed(box, "imu", 11)  # comes while nobody waits
+    assert box.take(11, 0.05) is not None
+    figures = box.wait_figures()
+    assert set(figures) == {"imu"} and figures["imu"]["max_ms"] >= 45, figures
