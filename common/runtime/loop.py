@@ -185,11 +185,14 @@ def _handle(ctx, shell, inbox, outbox, tick: int, inputs: dict) -> None:
     ctx.rerun.set_tick(tick)
     ctx.rerun.hold()
     outbox.new_tick()
-    for topic_name, msg in shell.on_tick(tick, inputs):
-        outbox.publish(topic_name, msg, ns, defer=True)
-    # nobody waits for the tick's MCAP writes and Rerun logs: they go once its messages are out
-    outbox.record()
-    ctx.rerun.release()
+    try:
+        for topic_name, msg in shell.on_tick(tick, inputs):
+            outbox.publish(topic_name, msg, ns, defer=True)
+    finally:
+        # nobody waits for the tick's MCAP writes and Rerun logs: they go once its messages are out
+        # (and, should the tick raise, before the crash is reported)
+        outbox.record()
+        ctx.rerun.release()
 
 
 def _drain(name, ctx, shell, inbox, outbox, tick: int) -> None:

@@ -65,7 +65,6 @@ def start(cmd: list[str], logf, nice: int = 0) -> subprocess.Popen:
 
     def child() -> None:
         die_with_parent()
-        signal.pthread_sigmask(signal.SIG_SETMASK, ())  # no signal blocked: that of the parent's thread
         if nice:
             os.nice(nice)
 
