@@ -1,7 +1,7 @@
 """controller: regulated pure pursuit along the plan (Nav2's RPP) with a collision guard.
 
-Subscribes: clock, the drive mode's estimate (60 Hz; estimate/ekf for `ekf+map`), plan (10 Hz, 3
-ticks old; pose z = clearance [m]), goal_pose (latched), scan (10 Hz) and, when a 3D LiDAR is
+Subscribes: clock, the drive mode's estimate (60 Hz; estimate/ekf for `ekf+map`), plan (10 Hz, 6
+ticks old, PLAN_LAG; pose z = clearance [m]), goal_pose (latched), scan (10 Hz) and, when a 3D LiDAR is
 fitted, points (10 Hz, base_link frame); in a "+map" mode map_odom (10 Hz, 3 ticks old), and the
 estimate is driven by in the map frame, else by itself, blind (common/drive_pose.py).
 Goals: goal_pose only starts the run; the goal driven to is the scenario's goals in order,

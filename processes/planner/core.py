@@ -16,12 +16,15 @@ import numpy as np
 from zenav.common.footprint import GridFootprint, clearances_to_cells, distance_field
 from zenav.common.geometry import point_to_polyline_distance
 from zenav.common.grid import LETHAL, GridSpec
+from zenav.common.protocol.clock import DT_S
+from zenav.common.protocol.topics import PLAN_LAG
 from zenav.common.scenario.params import PlannerParams, RobotParams
 from zenav.processes.planner.astar import astar
 from zenav.processes.planner.ompl_query import ompl_plan
 from zenav.processes.planner.paths import END_RELAX_M, drivable
 
-COMMIT_TIME_S = 0.15  # [s] the plan reaches the controller 3 ticks late, and the robot reacts
+# [s] the plan reaches the controller PLAN_LAG ticks late, and the robot reacts within 0.1 s more
+COMMIT_TIME_S = PLAN_LAG * DT_S + 0.1
 COMMIT_MARGIN_M = 0.1  # [m]
 
 
@@ -112,7 +115,7 @@ class PlannerCore:
 
     def _committed(self, fp: GridFootprint, i: int, v: float) -> np.ndarray | None:
         """The stretch of the current plan from index i that the robot, at speed v, drives anyway
-        before it could stop (braking at half the limit, plus the plan's 3-tick delivery and a
+        before it could stop (braking at half the limit, plus the plan's PLAN_LAG-tick delivery and a
         margin); None when standing still or when that stretch is no longer clear."""
         if self.path is None or abs(v) < 0.05:
             return None
