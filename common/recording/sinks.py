@@ -6,6 +6,7 @@ zenav.common.recording.reader's; mending an unfinished recording, .recovery's.
 
 from __future__ import annotations
 
+import os
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -22,6 +23,7 @@ from zenav.common.recording.blueprint import COLORS, trail_entity
 
 APP_ID = "zenav"
 FLUSH_EVERY_S = 0.5  # [s] wall: bounds what a SIGKILL can lose
+CUT_BACK_CHUNKS = 4  # chunks a failed MCAP may give up, newest first, to fit its footer on a full disk
 FILE_FLUSH_S = 3.0  # [s] wall: longest wait on rerun's file writer (it may hang once a write failed)
 LIVE_FLUSH_S = 2.0  # [s] wall: what a closing process gives a live viewer to take the rest
 TRAIL_Z_M = 0.015  # [m] trails above the map and costmap layers, below the plan
@@ -46,7 +48,9 @@ class McapSink:
         self._last_flush = time.monotonic()
         self.count = 0
         self._file.flush()
-        self._whole = self._file.tell()  # [bytes] up to the last chunk known to be on disk
+        # [bytes] where the last few chunks known to be on disk end, the newest last: a failed write
+        # cuts back to the newest, or further when the footer does not fit there
+        self._wholes = [self._file.tell()]
         self.stopped: tuple[int, str] | None = None  # (log time [ns], reason) of a failed write
 
     def write(self, channel: str, msgtype: str, raw: bytes, log_ns: int) -> None:
@@ -73,7 +77,7 @@ class McapSink:
         if now - self._last_flush > FLUSH_EVERY_S:
             self._writer.flush()  # closes the chunk in progress: what a SIGKILL loses is bounded
             self._file.flush()
-            self._whole = self._file.tell()
+            self._wholes = [*self._wholes[-(CUT_BACK_CHUNKS - 1):], self._file.tell()]
             self._last_flush = now
 
     def close(self) -> None:
@@ -90,18 +94,21 @@ class McapSink:
 
     def _stop(self, log_ns: int, exc: OSError) -> None:
         """After a failed write: cut the file back to its last whole chunk and close it with a
-        summary-less footer (left footer-less if even that does not fit)."""
+        summary-less footer; when even that does not fit (other processes filled the disk to the
+        last byte), one chunk further back, which frees the room."""
         self.stopped = (log_ns, exc.strerror or str(exc))
         try:
             self._file.close()
         except OSError:
             pass  # the buffered tail could not be written either: cut off below
-        _close_cut(self.path, self._whole)
+        _close_cut(self.path, self._wholes)
 
 
-def _close_cut(path: Path, size: int) -> None:
-    """Truncate an MCAP to `size` bytes (whole records) and end it with DataEnd, a Footer without a
-    summary and the magic; on a full disk that may not fit, and the file is left cut at `size`."""
+def _close_cut(path: Path, sizes: list[int]) -> None:
+    """Truncate an MCAP to the last of `sizes` (offsets after whole records) and end it with DataEnd,
+    a Footer without a summary and the magic; when the disk has no room for those 30 bytes, the
+    next size back is tried (a chunk given up for a file that reads). Left cut at the first size
+    when none fits."""
     from mcap.data_stream import RecordBuilder
     from mcap.records import DataEnd, Footer
     from mcap.writer import MCAP0_MAGIC
@@ -109,17 +116,23 @@ def _close_cut(path: Path, size: int) -> None:
     builder = RecordBuilder()
     DataEnd(data_section_crc=0).write(builder)
     Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(builder)
-    try:
-        with open(path, "r+b") as f:
-            f.truncate(size)
-            f.seek(size)
-            f.write(builder.end() + MCAP0_MAGIC)
-    except OSError:
+    end = builder.end() + MCAP0_MAGIC
+    for size in reversed(sizes):
         try:
             with open(path, "r+b") as f:
                 f.truncate(size)
+                f.seek(size)
+                f.write(end)
+                f.flush()
+                os.fsync(f.fileno())  # the room is there now, not at a later write-back
+            return
         except OSError:
-            pass
+            continue
+    try:
+        with open(path, "r+b") as f:
+            f.truncate(sizes[0])
+    except OSError:
+        pass
 
 
 FAILED: list = []  # streams whose file writer failed: held, so nothing waits on them again
