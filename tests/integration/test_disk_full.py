@@ -95,4 +95,3 @@ def test_a_rerun_recording_on_a_full_disk_stops_without_hanging_its_process(tmp_
             subprocess.run(["umount", "-l", str(small)], check=False)
         assert done.returncode == 0, done.stderr[-2000:]
         assert "stopped: None" not in done.stdout, done.stdout  # the disk did fill
-
