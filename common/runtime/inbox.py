@@ -6,6 +6,7 @@ inputs on each clock (realtime)."""
 
 from __future__ import annotations
 
+import bisect
 import threading
 import time
 
@@ -23,6 +24,9 @@ GIVE_UP_AFTER_S = 5.0  # [s] wall: an overtaken tick is handled without what is 
 SKIPPED_AFTER_S = 1.0
 # a payload longer than this that repeats the previous one but for its stamp is not decoded again
 REPEAT_MIN_BYTES = 256
+# [ms] edges of the wait histograms: 10 us to 100 s, 20 bins a decade (a bin 12 % wide), so a long
+# run's wait figures take constant memory
+WAIT_EDGES_MS = [10 ** (e / 20) for e in range(-40, 101)]
 
 
 class Inbox:
@@ -59,8 +63,9 @@ class Inbox:
         self._want: tuple | None = None  # (tick, names, latched names) take() waits for
         self._completed_by: str | None = None  # the input that completed the tick take() waits for
         # lockstep: wall ms from asking for a tick to holding all of it, by the input that came last
-        # ("held": all were there already); what a process waits on, for the stats and the bench
-        self.waits: dict[str, list[float]] = {}
+        # ("held": all were there already), as [ticks, total ms, max ms, histogram over
+        # WAIT_EDGES_MS]; what a process waits on, for the stats and the bench
+        self.waits: dict[str, list] = {}
 
     def callback(self, topic_name: str):
         msgtype = TOPICS[topic_name].msgtype
@@ -221,8 +226,7 @@ class Inbox:
             ready = self._cv.wait_for(lambda: self._complete(want), timeout_s)
             if ready:
                 self._want = None
-                waited_ms = (time.monotonic() - self._waiting_since[1]) * 1e3
-                self.waits.setdefault(self._completed_by or "held", []).append(waited_ms)
+                self._count_wait(self._completed_by or "held", (time.monotonic() - self._waiting_since[1]) * 1e3)
             missing = []
             if not ready:
                 overtaken = self._newest_clock > tick
@@ -242,14 +246,30 @@ class Inbox:
             self.next_tick = tick + 1
             return out
 
+    def _count_wait(self, name: str, ms: float) -> None:
+        w = self.waits.setdefault(name, [0, 0.0, 0.0, [0] * (len(WAIT_EDGES_MS) + 1)])
+        w[0] += 1
+        w[1] += ms
+        w[2] = max(w[2], ms)
+        w[3][bisect.bisect_left(WAIT_EDGES_MS, ms)] += 1
+
     def wait_figures(self) -> dict[str, dict[str, float]]:
-        """Per input that came last: ticks, and the wall wait's p50 / p99 / max and total."""
+        """Per input that came last: ticks, the wall wait's total and max, and its p50 / p99 as the
+        upper edge of their histogram bin (within 12 %, never above the max)."""
+
+        def quantile(w, q: float) -> float:
+            seen, rank = 0, q * w[0]
+            for i, n in enumerate(w[3]):
+                seen += n
+                if seen >= rank and n:
+                    return min(WAIT_EDGES_MS[i] if i < len(WAIT_EDGES_MS) else w[2], w[2])
+            return w[2]
+
         with self._cv:
-            waits = {k: sorted(v) for k, v in self.waits.items()}
-        return {k: {"ticks": len(v), "p50_ms": round(v[len(v) // 2], 3),
-                    "p99_ms": round(v[min(len(v) - 1, int(0.99 * len(v)))], 3),
-                    "max_ms": round(v[-1], 3), "total_s": round(sum(v) / 1e3, 3)}
-                for k, v in waits.items()}
+            waits = {k: (v[0], v[1], v[2], list(v[3])) for k, v in self.waits.items()}
+        return {k: {"ticks": w[0], "p50_ms": round(quantile(w, 0.5), 3), "p99_ms": round(quantile(w, 0.99), 3),
+                    "max_ms": round(w[2], 3), "total_s": round(w[1] / 1e3, 3)}
+                for k, w in waits.items()}
 
     def _skipped(self, tick: int, needed: list[str], latched: list[str]) -> bool:
         """Only inputs the sim consumed at an earlier tick are missing (cmd_vel of k-1), the rest of

@@ -56,3 +56,25 @@ def test_an_input_that_comes_between_two_short_takes_is_still_the_one_waited_on(
     assert box.take(11, 0.05) is not None
     figures = box.wait_figures()
     assert set(figures) == {"imu"} and figures["imu"]["max_ms"] >= 45, figures
+
+
+def test_the_wait_figures_come_from_a_histogram_of_constant_size():
+    box = Inbox("estimator", inputs_of("estimator"), False, RateLimitedLog(logging.getLogger("test")),
+                clock_waited=False)
+    for _ in range(98):
+        box._count_wait("imu", 1.0)
+    box._count_wait("imu", 100.0)
+    box._count_wait("imu", 150.0)
+    bins = len(box.waits["imu"][3])
+    for _ in range(10000):  # an hour-long run's worth does not grow it
+        box._count_wait("imu", 2.0)
+    assert len(box.waits["imu"][3]) == bins
+    f = box.wait_figures()["imu"]
+    assert f["ticks"] == 10100 and f["max_ms"] == 150.0 and f["total_s"] == round((98 + 250 + 20000) / 1e3, 3)
+    assert 2.0 <= f["p50_ms"] <= 2.0 * 1.13  # the bin's upper edge: within 12 %
+    box2 = Inbox("estimator", inputs_of("estimator"), False, RateLimitedLog(logging.getLogger("test")),
+                 clock_waited=False)
+    for ms in [1.0] * 98 + [100.0, 150.0]:
+        box2._count_wait("imu", ms)
+    f2 = box2.wait_figures()["imu"]
+    assert f2["p50_ms"] == 1.0 and 100.0 <= f2["p99_ms"] <= 113.0
