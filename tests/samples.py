@@ -59,3 +59,11 @@ def native_threads() -> int:
     """This process's threads, the native ones (zenoh's, rerun's) included."""
     with open("/proc/self/status") as f:
         return int(next(ln for ln in f if ln.startswith("Threads:")).split()[1])
+
+
+def feed(box, topic_name: str, tick: int) -> None:
+    """A sample of `topic_name` stamped at `tick`, encoded, through `box`'s (an Inbox) real callback."""
+    from zenav.common.protocol.clock import tick_to_ns
+    from zenav.common.protocol.codec import encode
+
+    box.callback(topic_name)(encode(sample(topic_name, tick_to_ns(tick)), TOPICS[topic_name].msgtype))

@@ -8,17 +8,11 @@ from __future__ import annotations
 import logging
 import time
 
-from zenav.common.protocol.clock import tick_to_ns
-from zenav.common.protocol.codec import encode
-from zenav.common.protocol.topics import TOPICS, inputs_of
+from zenav.common.protocol.topics import inputs_of
 from zenav.common.runtime import inbox as inbox_module
 from zenav.common.runtime.inbox import Inbox
 from zenav.common.runtime.logs import RateLimitedLog
-from tests.samples import sample
-
-
-def feed(box: Inbox, name: str, tick: int) -> None:
-    box.callback(name)(encode(sample(name, tick_to_ns(tick)), TOPICS[name].msgtype))
+from tests.samples import feed
 
 
 def joined(process: str, tick: int) -> Inbox:

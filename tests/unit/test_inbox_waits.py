@@ -7,18 +7,12 @@ import logging
 import threading
 import time
 
-from zenav.common.protocol.clock import tick_to_ns
-from zenav.common.protocol.codec import encode
-from zenav.common.protocol.topics import TOPICS, inputs_of
+from zenav.common.protocol.topics import inputs_of
 from zenav.common.runtime.inbox import Inbox
 from zenav.common.runtime.logs import RateLimitedLog
-from tests.samples import sample
+from tests.samples import feed
 
 LATE_S = 0.2
-
-
-def feed(box: Inbox, name: str, tick: int) -> None:
-    box.callback(name)(encode(sample(name, tick_to_ns(tick)), TOPICS[name].msgtype))
 
 
 def test_a_tick_s_wait_is_put_down_to_the_input_that_came_last():
