@@ -239,12 +239,12 @@ class MapperParams:
     # [m] a return's end point is pushed this far on along its ray, so a hit on a face marks the
     # cell behind the face (the obstacle's), not the free one in front; half a cell
     hit_offset_m: float = 0.025
-    # [m] a beam clears no cell whose stretch of it is centred within clear_margin_m / sin(incidence) of
-    # the surface it returned from (capped at clear_margin_max_m): a grazing beam, with the pose
-    # a few mm off, would otherwise clear the surface's first row of cells. Off by default: kept
-    # cells also keep a slightly wrong surface, and the matcher can then lock a cell off the truth
-    # (docs/physics.md, "Localisation")
-    clear_margin_m: float = 0.0
+    # [m] in the map's layer a beam clears no cell whose stretch of it is centred within
+    # clear_margin_m / sin(incidence) of the surface it returned from (capped at clear_margin_max_m):
+    # a grazing beam, with the pose a few mm off, would otherwise clear the surface's first row of
+    # cells. The scan matcher scores against a layer of its own without the margin, which clears a
+    # surface that went in a little off (docs/physics.md, "Localisation"); 0: one layer, no margin
+    clear_margin_m: float = 0.02
     clear_margin_max_m: float = 0.5
     floor_clearance_m: float = 0.05  # [m] 3D returns below this height are the floor: ignored
     # [m] 3D returns up to this far above the robot's top still mark (the chassis pitches, the

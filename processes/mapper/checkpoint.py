@@ -2,7 +2,7 @@
 
 A restarted mapper that started a new map would also start a new map_odom, and the drive pose
 would fall back on the estimate's drift. The checkpoint holds the layers the others are computed
-from (2D and 3D log-odds, the cells observed), map_odom, the scan counters and the motion since
+from (2D and 3D log-odds, the cells observed, the matcher's own 2D layer), map_odom, the scan counters and the motion since
 the last match (which sizes the next search); `restore` rebuilds the occupied, surface,
 likelihood-field, lethal, map and costmap layers from them. With a prior map the layers are not
 kept: the static layer is the prior, and the live obstacle layer is rebuilt by the next scans.
@@ -24,8 +24,16 @@ def snapshot(core: MapperCore) -> dict[str, np.ndarray]:
            "counts": np.array([core.counts[k] for k in COUNTS], dtype=np.int64),
            "updates": np.array(core.updates, dtype=np.int64), **_motion(core.motion)}
     if not isinstance(core, PriorMapperCore):
-        out.update(log_odds=core.log_odds, voxels=core.voxels, observed=core.observed)
+        out.update(_layers(core))
     return out
+
+
+def _layers(core: MapperCore) -> dict[str, np.ndarray]:
+    """The layers a mapping core is rebuilt from, by name; the matcher's only when it keeps its own."""
+    layers = {"log_odds": core.log_odds, "voxels": core.voxels, "observed": core.observed}
+    if core.match_log_odds is not core.log_odds:
+        layers.update(match_log_odds=core.match_log_odds, match_observed=core.match_observed)
+    return layers
 
 
 def _motion(m: MotionSince) -> dict[str, np.ndarray]:
@@ -51,14 +59,15 @@ def restore(core: MapperCore, saved) -> None:
     m.started = bool(saved["motion_started"])
     if isinstance(core, PriorMapperCore):
         return
-    layers = {"log_odds": core.log_odds, "voxels": core.voxels, "observed": core.observed}
+    layers = _layers(core)
     for name, mine in layers.items():
+        if name not in saved:
+            raise ValueError(f"{name} missing (the checkpoint is of other mapper parameters)")
         if saved[name].shape != mine.shape:
             raise ValueError(f"{name} {saved[name].shape}, expected {mine.shape}")
-    core.log_odds[:] = saved["log_odds"]
-    core.voxels[:] = saved["voxels"]
-    core.observed[:] = saved["observed"]
-    core.occupied2d[:] = core.log_odds > core.threshold
+    for name, mine in layers.items():
+        mine[:] = saved[name]
+    core.occupied2d[:] = core.match_log_odds > core.threshold
     if core.voxels.shape[0]:
         core.lethal3d[:] = (core.voxels > core.threshold).any(axis=0)
     every = np.arange(core.log_odds.size)

@@ -14,8 +14,8 @@ from zenav.common.geometry import compose, invert, wrap_angle
 from zenav.common.grid import FREE, OCCUPIED, UNKNOWN, GridSpec
 from zenav.common.scenario.params import MapperParams
 from zenav.processes.mapper.costmap import TiledInflation, inflate
-from zenav.processes.mapper.raytrace import (Sweep, apply_log_odds, grazing_margins, insertion_ranges, log_odds,
-                                             split_hits, sweep_cells)
+from zenav.processes.mapper.raytrace import (Sweep, Walk, apply_log_odds, grazing_margins, insertion_ranges,
+                                             log_odds, split_hits, sweep_walk, walk_cells)
 from zenav.processes.mapper.scan_match import LikelihoodField, Window, accepted_offset, correlative_match
 from zenav.processes.mapper.voxels import band_rays, ray_voxels, voxel_levels
 
@@ -26,10 +26,17 @@ class MapperCore:
     Two layers, each with its own log-odds: the 2D layer (H, W) and, when `band_m` is given, a voxel
     layer (Z, H, W) of the heights band_m = (floor clearance, robot top) [m] in `voxel_height_m`
     slices. A cell is lethal when either layer says so, so a cell marked only in 3D (raised forks) is
-    cleared only by 3D rays. The int8 map and costmap are kept up to date in place: an update touches
-    the cells its beams traced, and the costmap is recomputed from the current lethal mask (never
-    from itself) in the tiles within the inflation radius of a cell whose lethal state changed, so
-    the cost of an update depends on the beams, not on the map's area.
+    cleared only by 3D rays. With a clearing margin (mapper.clear_margin_m > 0) the scan matcher
+    keeps a 2D layer of its own, the same scans inserted without the margin: the map's layer does
+    not let a beam clear the surface it returned from (with the pose a few mm off, a grazing beam
+    crosses that surface's first row of cells), the matcher's does, so a surface that went in a
+    little off is cleared again and the fit never settles on it. A cell is unknown in the map while
+    the map's layer holds no evidence of it.
+
+    The int8 map and costmap are kept up to date in place: an update touches the cells its beams
+    traced, and the costmap is recomputed from the current lethal mask (never from itself) in the
+    tiles within the inflation radius of a cell whose lethal state changed, so the cost of an
+    update depends on the beams, not on the map's area.
     """
 
     def __init__(self, params: MapperParams, grid: GridSpec, inscribed_m: float,
@@ -37,15 +44,19 @@ class MapperCore:
         self.params, self.grid, self.inscribed_m = params, grid, inscribed_m
         self.threshold = log_odds(params.occupied_threshold)
         self.log_odds = np.zeros(grid.shape, dtype=np.float32)
-        # what the matcher scores against: the 2D layer's occupied cells and their likelihood field,
-        # kept up to date at the cells each trusted scan touches
+        self.observed = np.zeros(grid.shape, dtype=bool)
+        # what the matcher scores against: its 2D layer's occupied cells (the map's own layer when
+        # there is no clearing margin) and their likelihood field, kept up to date at the cells
+        # each trusted scan touches
+        two = params.clear_margin_m > 0
+        self.match_log_odds = np.zeros(grid.shape, dtype=np.float32) if two else self.log_odds
+        self.match_observed = np.zeros(grid.shape, dtype=bool) if two else self.observed
         self.occupied2d = np.zeros(grid.shape, dtype=bool)
         self.surface = np.zeros(grid.shape, dtype=bool)
         self.field = LikelihoodField(grid, params.match_field_sigma_m, params.match_field_reach_m)
         self.motion = MotionSince()
         self.last_match = None  # the last scan's Match (None: not matched)
         self.counts = {"scans": 0, "matched": 0, "rejected": 0, "unmatched": 0, "inserted": 0, "untrusted": 0}
-        self.observed = np.zeros(grid.shape, dtype=bool)
         self.band_m = band_m
         levels = 0 if band_m is None else voxel_levels(band_m, params.voxel_height_m)
         self.voxels = np.zeros((levels,) + grid.shape, dtype=np.float32)
@@ -99,16 +110,31 @@ class MapperCore:
         if not sweep.trusted:
             self.counts["untrusted"] += 1
             return
-        L = self.log_odds.reshape(-1)
-        hits, free = split_hits(*sweep_cells(self.grid, self.log_odds, self.threshold, sweep), self._hit2d)
-        apply_log_odds(L, hits, free, self.params)
-        touched = np.concatenate((free, hits))
-        self.occupied2d.reshape(-1)[touched] = L[touched] > self.threshold
-        self.observed.reshape(-1)[touched] = True
-        self._update_surface(touched)
+        walk = sweep_walk(self.grid, sweep)
+        two = self.match_log_odds is not self.log_odds
+        # a beam without a return stops at a wall either layer holds (the map's may not yet hold a
+        # surface grazed often, whose evidence its margin kept back)
+        touched = self._insert_layer(walk, self.log_odds, self.observed, sweep.keep_m,
+                                     self.match_log_odds if two else None)
+        matched = touched
+        if two:
+            matched = self._insert_layer(walk, self.match_log_odds, self.match_observed, None, self.log_odds)
+        M = self.match_log_odds.reshape(-1)
+        self.occupied2d.reshape(-1)[matched] = M[matched] > self.threshold
+        self._update_surface(matched)
         self.updates += 1
         self.counts["inserted"] += 1
         self._refresh(touched)
+
+    def _insert_layer(self, walk: Walk, layer: np.ndarray, observed: np.ndarray, keep_m,
+                      also_blocking: np.ndarray | None) -> np.ndarray:
+        """A walked sweep's hits and free space into one 2D log-odds layer and its observed mask, in
+        place; returns the flat indices touched (may repeat)."""
+        hits, free = split_hits(*walk_cells(walk, layer, self.threshold, keep_m, also_blocking), self._hit2d)
+        apply_log_odds(layer.reshape(-1), hits, free, self.params)
+        touched = np.concatenate((free, hits))
+        observed.reshape(-1)[touched] = True
+        return touched
 
     def _update_surface(self, touched: np.ndarray) -> None:
         """The surface cells (occupied, with an observed free 4-neighbour: the cells a beam's return
@@ -119,7 +145,7 @@ class MapperCore:
         cand = (touched[:, None] + np.array([0, -1, 1, -w, w])[None, :]).ravel()
         cand = cand[(cand >= w) & (cand < self.occupied2d.size - w)]
         occ = self.occupied2d.reshape(-1)
-        free = self.observed.reshape(-1) & ~occ
+        free = self.match_observed.reshape(-1) & ~occ
         now = occ[cand] & (free[cand - 1] | free[cand + 1] | free[cand - w] | free[cand + w])
         surface = self.surface.reshape(-1)
         changed = cand[now != surface[cand]]

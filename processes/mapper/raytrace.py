@@ -16,6 +16,10 @@ from zenav.common.geometry import transform_points
 from zenav.common.grid import GridSpec
 from zenav.common.scenario.params import MapperParams
 
+# [beams] a run of at most this many beams without a return, between two with returns, is taken for
+# dropouts (insertion_ranges)
+DROPOUT_RUN = 3
+
 
 def beam_walk(origin: np.ndarray, ends: np.ndarray):
     """Every grid cell each segment origin -> ends[i] passes through, in order (exact grid walk).
@@ -137,49 +141,83 @@ def insertion_ranges(ranges: np.ndarray, range_max_m: float, hit_offset_m: float
     surface is (t in [0, 1]).
 
     A hit is inserted hit_offset_m past its return, so the cell behind the face is marked. A beam
-    with no return clears to range_max_m, or, between two beams with returns, only to the nearer of
-    their ranges less a cell (an isolated dropout).
+    with no return clears to range_max_m, or, in a run of at most DROPOUT_RUN beams without a return
+    between two beams with returns, only to the nearer of those two ranges less a cell (dropouts: at
+    1 % a beam, two in a row come a few times a run, and cleared to range_max they cut a line
+    through an obstacle whose face the map did not hold yet).
     """
     ranges = np.asarray(ranges, dtype=float)
     ok = ~np.isnan(ranges)
     hit = ok & np.isfinite(ranges) & (ranges < range_max_m)
-    clear_to = np.full(len(ranges), range_max_m)
-    if len(ranges) > 2:
-        # REP 117 reports a dropout and open space alike (+inf); an isolated one is a dropout
-        near = np.minimum(np.where(hit, ranges, np.inf)[:-2], np.where(hit, ranges, np.inf)[2:])
-        lone = ~hit[1:-1] & hit[:-2] & hit[2:]
-        clear_to[1:-1] = np.where(lone, np.maximum(near - resolution_m, 0.0), range_max_m)
+    n = len(ranges)
+    idx = np.arange(n)
+    prev = np.maximum.accumulate(np.where(hit, idx, -1))  # the last beam with a return at or before i
+    nxt = np.minimum.accumulate(np.where(hit, idx, n)[::-1])[::-1]  # the first at or after i
+    bracketed = ~hit & (prev >= 0) & (nxt < n) & (nxt - prev - 1 <= DROPOUT_RUN)
+    rr = np.where(hit, ranges, np.inf)
+    near = np.minimum(rr[np.clip(prev, 0, n - 1)], rr[np.clip(nxt, 0, n - 1)]) if n else rr
+    clear_to = np.where(bracketed, np.maximum(near - resolution_m, 0.0), range_max_m)
     r = np.where(hit, ranges + hit_offset_m, clear_to)[ok]
     surface_t = np.where(hit, ranges, clear_to)[ok] / np.maximum(r, 1e-9)
     return ok, hit[ok], r, surface_t
 
 
-def sweep_cells(grid: GridSpec, log_odds_layer: np.ndarray, threshold: float, sweep: Sweep):
-    """(hits, passed): flat indices (may repeat) of the grid cells a sweep's beams end in with a
-    return, and of those they cross before their surface; cells outside the grid are left out.
+@dataclass
+class Walk:
+    """A sweep's beams walked through the grid once, for any number of layers (walk_cells): per
+    visited cell, its flat index, whether it is on the grid, its beam, whether it is its beam's
+    last, whether that beam returned, and the beam's length left to its surface [share of the beam]."""
 
-    A beam with no return that crosses a cell the layer holds as occupied (log-odds above
-    threshold) was most likely a dropout too: it stops short of that cell, so dropouts do not eat
-    holes through known walls. Beams with a return pass all the way to it.
-    """
-    world_from_lidar, a, r = sweep.pose, sweep.angles, sweep.ranges
-    hit, surface_t = sweep.hit, sweep.surface_t
+    flat: np.ndarray
+    inside: np.ndarray
+    beam: np.ndarray
+    last: np.ndarray
+    returned: np.ndarray
+    before: np.ndarray
+    ranges: np.ndarray
+
+
+def sweep_walk(grid: GridSpec, sweep: Sweep) -> Walk:
+    """Walk a sweep's beams from its pose through `grid` (beam_walk)."""
+    a, r = sweep.angles, sweep.ranges
     ends_base = np.column_stack((r * np.cos(a), r * np.sin(a)))
-    ends = grid.to_cell_float(transform_points(world_from_lidar, ends_base))
-    origin = grid.to_cell_float(np.array(world_from_lidar[:2]))
+    ends = grid.to_cell_float(transform_points(sweep.pose, ends_base))
+    origin = grid.to_cell_float(np.array(sweep.pose[:2]))
     beam, cols, rows, last, t = beam_walk(origin, ends)
-    inside = grid.inside(cols, rows)
-    flat = rows * grid.width + cols
-    returned = hit[beam]
-    blocked = ~returned & inside & (log_odds_layer.reshape(-1)[np.where(inside, flat, 0)] > threshold)
+    return Walk(rows * grid.width + cols, grid.inside(cols, rows), beam, last, sweep.hit[beam],
+                sweep.surface_t[beam] - t, r)
+
+
+def walk_cells(walk: Walk, log_odds_layer: np.ndarray, threshold: float, keep_m: np.ndarray | None = None,
+               also_blocking: np.ndarray | None = None):
+    """(hits, passed) of one layer: flat indices (may repeat) of the grid cells the walked beams
+    end in with a return, and of those they cross before their surface (less keep_m [m] per beam
+    before it, when given); cells outside the grid are left out.
+
+    A beam with no return that crosses a cell the layer (or `also_blocking`, another log-odds
+    layer of the grid) holds as occupied (log-odds above threshold) was most likely a dropout too:
+    it stops short of that cell, so dropouts do not eat holes through known walls. Beams with a
+    return pass all the way to it.
+    """
+    flat, inside, beam, last, returned = walk.flat, walk.inside, walk.beam, walk.last, walk.returned
+    at = np.where(inside, flat, 0)
+    occupied = log_odds_layer.reshape(-1)[at] > threshold
+    if also_blocking is not None:
+        occupied |= also_blocking.reshape(-1)[at] > threshold
+    blocked = ~returned & inside & occupied
     if blocked.any():
-        inside &= before_first_block(beam, blocked)
-    before = surface_t[beam] - t
-    if sweep.keep_m is not None:
-        before -= sweep.keep_m[beam] / np.maximum(r[beam], 1e-9)
-    inside &= last | (before > 0)
+        inside = inside & before_first_block(beam, blocked)
+    before = walk.before
+    if keep_m is not None:
+        before = before - keep_m[beam] / np.maximum(walk.ranges[beam], 1e-9)
+    inside = inside & (last | (before > 0))
     is_hit = last & returned
     return flat[is_hit & inside], flat[~is_hit & inside]
+
+
+def sweep_cells(grid: GridSpec, log_odds_layer: np.ndarray, threshold: float, sweep: Sweep):
+    """walk_cells of one layer for a sweep (its keep_m applied): (hits, passed)."""
+    return walk_cells(sweep_walk(grid, sweep), log_odds_layer, threshold, sweep.keep_m)
 
 
 def before_first_block(beam: np.ndarray, blocked: np.ndarray) -> np.ndarray:

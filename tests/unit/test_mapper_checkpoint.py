@@ -29,7 +29,9 @@ def test_a_restored_core_holds_the_map_and_correction_and_fits_the_next_scan_ali
     core.map_from_odom = (0.03, -0.02, 0.01)
     fresh = MapperCore(MapperParams(), grid, RobotParams().inscribed_radius_m)
     checkpoint.restore(fresh, saved(core))
-    for name in ("log_odds", "observed", "occupied2d", "surface", "lethal", "occ", "cost"):
+    assert core.match_log_odds is not core.log_odds  # the default clearing margin: the matcher's own layer
+    for name in ("log_odds", "observed", "match_log_odds", "match_observed", "occupied2d", "surface", "lethal",
+                 "occ", "cost"):
         assert np.array_equal(getattr(fresh, name), getattr(core, name)), name
     assert np.allclose(fresh.field.field, core.field.field)
     assert fresh.map_from_odom == core.map_from_odom and fresh.counts == core.counts
@@ -45,3 +47,11 @@ def test_a_snapshot_of_another_grid_is_refused():
     other = MapperCore(MapperParams(), GridSpec(RES, (0.0, 0.0), 100, 200), RobotParams().inscribed_radius_m)
     with pytest.raises(ValueError, match="log_odds"):
         checkpoint.restore(other, saved(core))
+
+
+def test_a_snapshot_without_the_matchers_layer_is_refused_by_a_core_that_keeps_one():
+    grid = GridSpec(RES, (0.0, 0.0), 200, 200)
+    one_layer = MapperCore(MapperParams(clear_margin_m=0.0), grid, RobotParams().inscribed_radius_m)
+    two_layers = MapperCore(MapperParams(), grid, RobotParams().inscribed_radius_m)
+    with pytest.raises(ValueError, match="match_log_odds missing"):
+        checkpoint.restore(two_layers, saved(one_layer))

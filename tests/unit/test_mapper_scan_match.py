@@ -124,7 +124,7 @@ def test_a_scan_at_a_pose_the_map_cannot_confirm_is_not_inserted_and_is_counted(
     mask = room_mask(grid, ROOM)
     core = room_core(grid, mask)
     assert core.counts["inserted"] == 12 and core.counts["untrusted"] == 0
-    before = core.log_odds.copy(), core.field.field.copy(), core.map_from_odom
+    before = core.log_odds.copy(), core.field.field.copy(), core.map_from_odom, core.match_log_odds.copy()
     refused = core.counts["rejected"] + core.counts["unmatched"]
     truth = (5.0, 4.0, 0.6)
     # an estimate 0.6 m and 0.4 rad off: outside the largest window
@@ -132,7 +132,7 @@ def test_a_scan_at_a_pose_the_map_cannot_confirm_is_not_inserted_and_is_counted(
     core.insert(sweep)
     assert not sweep.trusted
     assert np.array_equal(core.log_odds, before[0]) and np.array_equal(core.field.field, before[1])
-    assert core.map_from_odom == before[2]
+    assert core.map_from_odom == before[2] and np.array_equal(core.match_log_odds, before[3])
     assert core.counts["untrusted"] == 1
     assert core.counts["rejected"] + core.counts["unmatched"] == refused + 1
 
