@@ -270,8 +270,12 @@ class MapperParams:
     match_max_returns: int = 160  # returns scored, evenly picked
     match_min_returns: int = 30  # fewer returns than this near mapped obstacles: no matching
     match_min_support: float = 0.3  # share of returns that must land near mapped obstacles
-    # prior on the move: at a move of one window, this share of a full score per scored return
+    # prior on the move: at a move of one window, this share of a full score per scored return. On
+    # x-y only by default: it keeps a fit from sliding along a uniform aisle, while any wall fixes
+    # the heading; a pull toward the estimate's heading held odometry's heading error after a turn
+    # (slip) in the fit, and the map was built on along it a cell off (docs/physics.md)
     match_prior_weight: float = 0.05
+    match_prior_yaw_weight: float = 0.0
     # the covariance weights each candidate by exp((score - best) / this) (score: mean likelihood)
     match_cov_temperature: float = 0.01
     match_min_score: float = 0.5  # mean likelihood at the fit below this: not confident, rejected

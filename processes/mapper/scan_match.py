@@ -121,9 +121,10 @@ def _lookup(F: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
 
 
 def _prior(p: MapperParams, window: Window, dx, dy, dth):
-    """The prior's penalty of a move, in units of the mean likelihood: match_prior_weight at a move
-    of one window."""
-    return p.match_prior_weight * ((dx ** 2 + dy ** 2) / window.xy_m ** 2 + (dth / window.yaw_rad) ** 2)
+    """The prior's penalty of a move, in units of the mean likelihood: match_prior_weight at an x-y
+    move of one window, match_prior_yaw_weight at a turn of one window."""
+    return (p.match_prior_weight * (dx ** 2 + dy ** 2) / window.xy_m ** 2
+            + p.match_prior_yaw_weight * (dth / window.yaw_rad) ** 2)
 
 
 def _grid_scores(F, c0, r0, offs_c, offs_r):
@@ -150,7 +151,7 @@ def _search(field: LikelihoodField, grid: GridSpec, p: MapperParams, window: Win
     pooled = maximum_filter(crop, size=BLOCK, origin=-(BLOCK // 2), mode="constant", cval=0.0)
     starts = offs[::BLOCK]
     upper = _grid_scores(pooled, c0 - lo_c, r0 - lo_r, starts, starts)
-    dth_pen = p.match_prior_weight * (ths / window.yaw_rad) ** 2
+    dth_pen = p.match_prior_yaw_weight * (ths / window.yaw_rad) ** 2
     upper -= dth_pen[:, None, None]
     scores = np.full((len(ths), len(offs), len(offs)), np.nan)
     best = -np.inf
