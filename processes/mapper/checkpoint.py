@@ -2,10 +2,11 @@
 
 A restarted mapper that started a new map would also start a new map_odom, and the drive pose
 would fall back on the estimate's drift. The checkpoint holds the layers the others are computed
-from (2D and 3D log-odds, the cells observed, the matcher's own 2D layer), map_odom, the scan counters and the motion since
-the last match (which sizes the next search); `restore` rebuilds the occupied, surface,
-likelihood-field, lethal, map and costmap layers from them. With a prior map the layers are not
-kept: the static layer is the prior, and the live obstacle layer is rebuilt by the next scans.
+from (2D and 3D log-odds, the cells observed, and the matcher's own 2D layer when it keeps one),
+map_odom, the scan counters and the motion since the last match (which sizes the next search);
+`restore` rebuilds the occupied, surface, likelihood-field, lethal, map and costmap layers from
+them. With a prior map the layers are not kept: the static layer is the prior, and the live
+obstacle layer is rebuilt by the next scans.
 """
 
 from __future__ import annotations

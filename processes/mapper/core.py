@@ -23,7 +23,7 @@ from zenav.processes.mapper.voxels import band_rays, ray_voxels, voxel_levels
 class MapperCore:
     """Log-odds occupancy from the 2D LiDAR, a voxel layer from the 3D LiDAR, and the costmap.
 
-    Two layers, each with its own log-odds: the 2D layer (H, W) and, when `band_m` is given, a voxel
+    Two kinds of layer, each with its own log-odds: the 2D layer (H, W) and, when `band_m` is given, a voxel
     layer (Z, H, W) of the heights band_m = (floor clearance, robot top) [m] in `voxel_height_m`
     slices. A cell is lethal when either layer says so, so a cell marked only in 3D (raised forks) is
     cleared only by 3D rays. With a clearing margin (mapper.clear_margin_m > 0) the scan matcher
@@ -31,7 +31,7 @@ class MapperCore:
     not let a beam clear the surface it returned from (with the pose a few mm off, a grazing beam
     crosses that surface's first row of cells), the matcher's does, so a surface that went in a
     little off is cleared again and the fit never settles on it. A cell is unknown in the map while
-    the map's layer holds no evidence of it.
+    no layer of the map's (the 2D map layer, the voxel layer) has touched it.
 
     The int8 map and costmap are kept up to date in place: an update touches the cells its beams
     traced, and the costmap is recomputed from the current lethal mask (never from itself) in the
@@ -83,9 +83,9 @@ class MapperCore:
 
         A hit's end point is pushed hit_offset_m further along its beam, so a return from a face
         marks the cell behind the face (the obstacle's), not the free cell in front of it; the
-        cells of that last stretch, behind the surface, are not cleared. A beam with no return
-        between two beams with returns is taken for a dropout and clears only to the nearer of
-        their ranges.
+        cells of that last stretch, behind the surface, are not cleared. A short run of beams with no
+        return between two beams with returns is taken for dropouts and clears only to the nearer
+        of their ranges (raytrace.insertion_ranges).
         """
         sweep = self.fit(world_from_lidar, angles, ranges, range_max_m, cov)
         self.insert(sweep)
@@ -112,8 +112,9 @@ class MapperCore:
             return
         walk = sweep_walk(self.grid, sweep)
         two = self.match_log_odds is not self.log_odds
-        # a beam without a return stops at a wall either layer holds (the map's may not yet hold a
-        # surface grazed often, whose evidence its margin kept back)
+        # a beam without a return stops at a wall either layer holds. The map layer's cut reads both
+        # layers before this sweep; the matcher's reads the map's layer after this sweep went into
+        # it (measured so; reading both before would make the two cuts the same)
         touched = self._insert_layer(walk, self.log_odds, self.observed, sweep.keep_m,
                                      self.match_log_odds if two else None)
         matched = touched
@@ -126,7 +127,7 @@ class MapperCore:
         self.counts["inserted"] += 1
         self._refresh(touched)
 
-    def _insert_layer(self, walk: Walk, layer: np.ndarray, observed: np.ndarray, keep_m,
+    def _insert_layer(self, walk: Walk, layer: np.ndarray, observed: np.ndarray, keep_m: np.ndarray | None,
                       also_blocking: np.ndarray | None) -> np.ndarray:
         """A walked sweep's hits and free space into one 2D log-odds layer and its observed mask, in
         place; returns the flat indices touched (may repeat)."""

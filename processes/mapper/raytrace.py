@@ -166,7 +166,8 @@ def insertion_ranges(ranges: np.ndarray, range_max_m: float, hit_offset_m: float
 class Walk:
     """A sweep's beams walked through the grid once, for any number of layers (walk_cells): per
     visited cell, its flat index, whether it is on the grid, its beam, whether it is its beam's
-    last, whether that beam returned, and the beam's length left to its surface [share of the beam]."""
+    last, whether that beam returned, and the beam's length left to its surface [share of the beam];
+    per beam, the range it is inserted to [m]."""
 
     flat: np.ndarray
     inside: np.ndarray

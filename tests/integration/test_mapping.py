@@ -51,10 +51,10 @@ def forks_3d_run(tmp_path_factory):
     return run("forks_3d", out), out
 
 
-# The default map's IoU over the seen cells varies from route to route: seeds 1-10 of the tree before
-# the motor and contact model measured 0.755-0.916 (the 0.90 this test held was seed 1's, the best
-# of them). The bar is the worst of those ten, so a change that maps worse than any of them fails.
-MIN_DEFAULT_IOU = 0.755
+# The map's IoU over the seen cells, on every seed: the issue's 0.88, set before the sweeps of
+# docs/physics.md were run with the map's clearing margin (seeds 1-10 of the one-layer mapper
+# measured 0.755-0.916).
+MIN_DEFAULT_IOU = 0.88
 
 
 def test_default_map_matches_ground_truth_over_the_seen_cells(default_run):
@@ -67,9 +67,8 @@ def test_default_map_matches_ground_truth_over_the_seen_cells(default_run):
 
 
 # The bars the localisation is held to on every seed (set before these runs were measured): the
-# pose driven by within 2 cm RMS and nearly every scan matched and inserted; the map no worse than
-# the default bar above (the 0.88 aimed for is not met on every seed: docs/physics.md). Each drive
-# mode by its own estimate, corrected by scan matching.
+# pose driven by within 2 cm RMS and nearly every scan matched and inserted; the map held to the
+# default bar above. Each drive mode by its own estimate, corrected by scan matching.
 MAX_DRIVE_RMS_M = 0.02
 MIN_IOU = MIN_DEFAULT_IOU
 MIN_INSERTED_SHARE = 0.9

@@ -29,7 +29,8 @@ def test_a_restored_core_holds_the_map_and_correction_and_fits_the_next_scan_ali
     core.map_from_odom = (0.03, -0.02, 0.01)
     fresh = MapperCore(MapperParams(), grid, RobotParams().inscribed_radius_m)
     checkpoint.restore(fresh, saved(core))
-    assert core.match_log_odds is not core.log_odds  # the default clearing margin: the matcher's own layer
+    # the default clearing margin: the matcher's own layer, which by now differs from the map's
+    assert core.match_log_odds is not core.log_odds and not np.array_equal(core.match_log_odds, core.log_odds)
     for name in ("log_odds", "observed", "match_log_odds", "match_observed", "occupied2d", "surface", "lethal",
                  "occ", "cost"):
         assert np.array_equal(getattr(fresh, name), getattr(core, name)), name

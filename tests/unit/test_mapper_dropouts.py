@@ -15,29 +15,42 @@ from zenav.processes.mapper.raytrace import DROPOUT_RUN, insertion_ranges
 RES, RANGE_MAX, OFFSET = 0.05, 20.0, 0.025
 
 
-def ranges_with_gap(gap: int) -> np.ndarray:
-    """Returns at 4 m and 5 m either side of `gap` beams without one (+inf), in 10 beams."""
+def ranges_with_gap(gap: int, before: float = 4.0, after: float = 5.0) -> np.ndarray:
+    """Returns at `before` and `after` [m] either side of `gap` beams without one (+inf), in 10 beams."""
     r = np.full(10, 6.0)
-    r[2] = 4.0
+    r[2] = before
     r[3:3 + gap] = math.inf
-    r[3 + gap] = 5.0
+    r[3 + gap] = after
     return r
 
 
+@pytest.mark.parametrize("before,after", [(4.0, 5.0), (5.0, 4.0)])
 @pytest.mark.parametrize("gap", range(1, DROPOUT_RUN + 1))
-def test_a_short_run_without_returns_clears_only_to_the_nearer_return_less_a_cell(gap):
-    ok, hit, r, surface_t = insertion_ranges(ranges_with_gap(gap), RANGE_MAX, OFFSET, RES)
+def test_a_short_run_without_returns_clears_only_to_the_nearer_return_less_a_cell(gap, before, after):
+    ok, hit, r, surface_t = insertion_ranges(ranges_with_gap(gap, before, after), RANGE_MAX, OFFSET, RES)
     assert ok.all()
     assert not hit[3:3 + gap].any() and hit[2] and hit[3 + gap]
     assert np.allclose(r[3:3 + gap], 4.0 - RES)
     assert np.allclose(surface_t[3:3 + gap], 1.0)
-    assert r[2] == pytest.approx(4.0 + OFFSET) and r[3 + gap] == pytest.approx(5.0 + OFFSET)
+    assert r[2] == pytest.approx(before + OFFSET) and r[3 + gap] == pytest.approx(after + OFFSET)
 
 
 def test_a_longer_run_without_returns_is_open_space_and_clears_to_the_range_limit():
     gap = DROPOUT_RUN + 1
-    _, hit, r, _ = insertion_ranges(ranges_with_gap(gap), RANGE_MAX, OFFSET, RES)
+    _, _, r, _ = insertion_ranges(ranges_with_gap(gap), RANGE_MAX, OFFSET, RES)
     assert np.all(r[3:3 + gap] == RANGE_MAX)
+
+
+def test_a_nan_beam_counts_toward_a_run_of_dropouts():
+    r = ranges_with_gap(DROPOUT_RUN + 1)
+    r[4] = math.nan  # the run of 4 beams without a return holds a NaN one: still 4, open space
+    ok, _, rr, _ = insertion_ranges(r, RANGE_MAX, OFFSET, RES)
+    assert not ok[4] and np.all(rr[3:3 + DROPOUT_RUN] == RANGE_MAX)
+
+
+def test_an_empty_scan():
+    ok, hit, r, surface_t = insertion_ranges(np.zeros(0), RANGE_MAX, OFFSET, RES)
+    assert len(ok) == len(hit) == len(r) == len(surface_t) == 0
 
 
 def test_no_returns_at_the_ends_of_a_scan_and_nan_beams():

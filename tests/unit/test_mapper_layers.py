@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from zenav.common.grid import OCCUPIED, GridSpec
+from zenav.common.grid import OCCUPIED, UNKNOWN, GridSpec
 from zenav.common.scenario.params import MapperParams, RobotParams
 from zenav.processes.mapper.core import MapperCore
 
@@ -88,5 +88,8 @@ def test_the_maps_unknown_cells_are_those_without_evidence_in_its_own_layer():
     graze(core, 1)
     evidence = (core.log_odds != 0).reshape(-1)
     assert np.all(core.observed.reshape(-1)[evidence])
-    # some cells the matcher's layer saw were left alone by the map's: unknown there
-    assert np.any(core.match_observed & ~core.observed)
+    # some cells the matcher's layer saw were left alone by the map's: unknown in the map
+    kept = core.match_observed & ~core.observed
+    assert np.any(kept)
+    assert np.all(core.occupancy()[kept] == UNKNOWN)
+    assert np.all(core.occupancy()[core.observed & (core.log_odds == 0)] != UNKNOWN)
