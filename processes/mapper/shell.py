@@ -125,15 +125,17 @@ class Shell:
 
     def _save_checkpoint(self, tick: int) -> None:
         """Every CHECKPOINT_EVERY_TICKS: the map and map_odom a restarted instance resumes from
-        (written whole, then renamed, so a kill mid-write leaves the previous one)."""
+        (written whole, then renamed, so a kill mid-write leaves the previous one; compressed: the
+        log-odds layers take few values, and with the matcher's own layer an uncompressed one of
+        `default` was 664 kB)."""
         path = self._checkpoint_path()
         if path is None:
             return
         self.checkpoint_tick = tick
         arrays = checkpoint.snapshot(self.core)
         try:
-            replace_whole(path, lambda f: np.savez(f, recording_id=np.array(self.ctx.args.recording_id or ""),
-                                                   tick=np.array(tick), **arrays))
+            replace_whole(path, lambda f: np.savez_compressed(
+                f, recording_id=np.array(self.ctx.args.recording_id or ""), tick=np.array(tick), **arrays))
         except OSError as exc:  # a full or read-only disk: the run goes on, a restart starts afresh
             self.ctx.drops.drop("checkpoint", f"not written: {exc}")
 
