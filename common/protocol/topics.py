@@ -108,6 +108,10 @@ class Input:
     topic: str
     lag: int = 0
     latched: bool = False  # on-change input needed once before the first tick, then kept
+    # realtime: taken at the stamp of this other input's newest message (the mapper's estimate at
+    # its scan's stamp, as tf looks a transform up), not the newest; lockstep takes every input at
+    # its tick anyway
+    at_stamp_of: str = ""
 
 
 def drive_estimate(drive_with: str) -> str:
@@ -134,7 +138,8 @@ def inputs_of(process: str, drive_with: str = DEFAULT_DRIVE, points: bool = Fals
         "sim": [Input("cmd_vel")],
         # cmd_vel of tick k-1 is what the robot executed between k-1 and k (dead reckoning).
         "estimator": [Input("clock"), Input("odom"), Input("imu"), Input("cmd_vel", lag=1)],
-        "mapper": [Input("clock"), Input("scan"), Input(estimate)] + ([Input("points")] if points else []),
+        "mapper": [Input("clock"), Input("scan"), Input(estimate, at_stamp_of="scan")]
+        + ([Input("points", at_stamp_of="scan")] if points else []),
         "planner": [Input("clock"), Input("costmap", lag=lag), *corr, Input(estimate),
                     Input("goal_pose", latched=True)],
         # scan (and points): the controller's collision guard

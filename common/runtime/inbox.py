@@ -24,6 +24,11 @@ GIVE_UP_AFTER_S = 5.0  # [s] wall: an overtaken tick is handled without what is 
 SKIPPED_AFTER_S = 1.0
 # a payload longer than this that repeats the previous one but for its stamp is not decoded again
 REPEAT_MIN_BYTES = 256
+# realtime: a process whose input is taken at another's stamp (the mapper's estimate at its scan's
+# stamp) waits this long for it, then takes the nearest older one; estimates are kept this many
+# ticks back for the lookup
+MATCH_WAIT_S = 0.05
+MATCH_HISTORY_TICKS = 60
 # [ms] edges of the wait histograms: 10 us to 100 s, 20 bins a decade (a bin 12 % wide), so a long
 # run's wait figures take constant memory
 WAIT_EDGES_MS = [10 ** (e / 20) for e in range(-40, 101)]
@@ -50,6 +55,13 @@ class Inbox:
         self._held: dict[tuple[str, int], object] = {}
         self._latched: dict[str, object] = {}
         self._latest: dict[str, tuple[int, object]] = {}
+        # realtime: the inputs taken at another's stamp, the recent messages of their topics by tick,
+        # and the tick of each such anchor's message last handed over
+        self._matched = [i for i in inputs if i.at_stamp_of]
+        self._history: dict[str, dict[int, object]] = {i.topic: {} for i in self._matched}
+        self._anchored: dict[str, int] = {i.at_stamp_of: -1 for i in self._matched}
+        self._match_since: tuple[int, float] = (-1, 0.0)  # (anchor tick, when all else was there)
+        self._due = -1  # realtime: the newest clock tick at which this process runs
         self.first_tick: int | None = None  # the tick this process joined at (its first clock)
         self._newest_clock = -1
         self._waiting_since: tuple[int, float] = (-1, 0.0)
@@ -166,9 +178,17 @@ class Inbox:
         (or of the tick the owner said it is at) is bogus (call with the lock)."""
         if topic_name == "clock":
             self._newest_clock = max(self._newest_clock, tick)
+            if runs_at(self.process, tick):
+                self._due = max(self._due, tick)
         elif self._newest_clock >= 0 and tick > self._newest_clock + FUTURE_WINDOW_TICKS:
             self.drops.drop(topic_name, f"stamp of tick {tick} is from the future (at {self._newest_clock})")
             return
+        history = self._history.get(topic_name)
+        if history is not None:
+            history[tick] = msg
+            if len(history) > 2 * MATCH_HISTORY_TICKS:
+                for old in [k for k in history if k < tick - MATCH_HISTORY_TICKS]:
+                    del history[old]
         if tick >= self._latest.get(topic_name, (-1,))[0]:
             self._latest[topic_name] = (tick, msg)
             self._cv.notify_all()
@@ -286,24 +306,63 @@ class Inbox:
         return now - self._rest_since[1] >= SKIPPED_AFTER_S
 
     def take_latest(self, timeout_s: float) -> tuple[int, dict] | None:
-        """Realtime: on a clock newer than the last handled, at a tick this process runs at, the
-        newest of every input held, once every unlagged input has come at least once (a lagged
-        one the shell does without, as after a lockstep restart)."""
+        """Realtime: the newest clock tick this process runs at, once handed over, with the newest
+        of every input held, once every unlagged input has come at least once (a lagged one the
+        shell does without, as after a lockstep restart). An input taken at another's stamp (the
+        mapper's estimate at its scan's) waits for that other to be newer than the last handed
+        over, and for itself at that stamp up to MATCH_WAIT_S: then the nearest held is taken, and
+        a miss is counted as a drop."""
         needed = [i for i in self.inputs if i.lag == 0 or i.latched]
 
         def ready() -> bool:
-            tick = self._latest.get("clock", (-1,))[0]
-            return (tick > self.last_handled and runs_at(self.process, tick)
-                    and all(i.topic in (self._latched if i.latched else self._latest) for i in needed))
+            return (self._due > self.last_handled
+                    and all(i.topic in (self._latched if i.latched else self._latest) for i in needed)
+                    and all(self._latest[a][0] > k for a, k in self._anchored.items()))
 
+        end = time.monotonic() + timeout_s
         with self._cv:
-            if not self._cv.wait_for(ready, timeout_s):
-                return None
-            tick = self._latest["clock"][0]
+            while True:
+                if not self._cv.wait_for(ready, max(0.0, end - time.monotonic())):
+                    return None
+                wait_s = self._match_wait()
+                if wait_s <= 0.0:
+                    break
+                self._cv.wait(min(wait_s, max(0.0, end - time.monotonic())))
+                if time.monotonic() >= end and self._match_wait() > 0.0:
+                    return None
+            tick = self._due
             out = {n: m for n, (_, m) in self._latest.items()}
             out.update(self._latched)
+            for i in self._matched:
+                out[i.topic] = self._at_stamp(i)
+            for a in self._anchored:
+                self._anchored[a] = self._latest[a][0]
             self.last_handled = tick
             return tick, out
+
+    def _match_wait(self) -> float:
+        """Realtime: seconds still to wait for an input at its anchor's stamp; 0 once every one is
+        held there, or newer than it (the one of that stamp lost), or waited for long enough (call
+        with the lock)."""
+        pending = [i for i in self._matched
+                   if self._latest[i.topic][0] < self._latest[i.at_stamp_of][0]]
+        if not pending:
+            return 0.0
+        anchor = max(self._latest[i.at_stamp_of][0] for i in pending)
+        now = time.monotonic()
+        if self._match_since[0] != anchor:
+            self._match_since = (anchor, now)
+        return max(0.0, MATCH_WAIT_S - (now - self._match_since[1]))
+
+    def _at_stamp(self, spec: Input):
+        """The message of `spec`'s topic at its anchor's stamp, else the nearest held (counted as a
+        drop: the pose it gives is another tick's) (call with the lock)."""
+        history, at = self._history[spec.topic], self._latest[spec.at_stamp_of][0]
+        if at in history:
+            return history[at]
+        nearest = min(history, key=lambda k: (abs(k - at), -k))
+        self.drops.drop(spec.topic, f"none at the stamp of {spec.at_stamp_of} (tick {at}): took tick {nearest}")
+        return history[nearest]
 
     def take_resend_request(self) -> bool:
         with self._cv:

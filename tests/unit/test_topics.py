@@ -119,7 +119,7 @@ def test_blind_modes_drive_without_map_odom_and_the_mapper_maps_with_the_same_es
         assert estimate in [i.topic for i in blind]
     for process in ("sim", "estimator", "mapper"):
         assert inputs_of(process, mode) == inputs_of(process, mode + "+map")
-    assert Input(estimate) in inputs_of("mapper", mode)
+    assert Input(estimate, at_stamp_of="scan") in inputs_of("mapper", mode)
     # at the planner's tick a blind controller waits for nothing the mapper publishes
     assert due_inputs(inputs_of("controller", mode), PLAN_PHASE) == ["clock", estimate]
     assert due_inputs(inputs_of("controller", mode + "+map"), PLAN_PHASE) == ["clock", estimate, "map_odom"]

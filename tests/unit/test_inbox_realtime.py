@@ -1,0 +1,121 @@
+"""The realtime inbox without a bus: the mapper's estimate taken at its scan's stamp (waited for a
+little, then the nearest one, counted), each scan handed over once, and a due tick kept when the
+clock moves on before its inputs are in."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+from zenav.common.protocol import messages
+from zenav.common.protocol.clock import tick_to_ns
+from zenav.common.protocol.codec import encode
+from zenav.common.protocol.topics import TOPICS, inputs_of
+from zenav.common.runtime.inbox import MATCH_WAIT_S, Inbox
+from zenav.common.runtime.logs import RateLimitedLog
+from tests.samples import sample
+
+
+def mapper_inbox() -> Inbox:
+    return Inbox("mapper", inputs_of("mapper"), True, RateLimitedLog(logging.getLogger("test")))
+
+
+def put(box: Inbox, name: str, tick: int) -> None:
+    msg = messages.clock(tick_to_ns(tick)) if name == "clock" else sample(name, tick_to_ns(tick))
+    box.callback(name)(encode(msg, TOPICS[name].msgtype))
+
+
+def estimate_tick(inputs: dict) -> int:
+    return messages.stamp_ns(inputs["estimate/ekf"]) // tick_to_ns(1)
+
+
+def test_the_mapper_is_handed_the_estimate_of_its_scans_tick_not_the_newest():
+    box = mapper_inbox()
+    for k in range(9):
+        put(box, "estimate/ekf", k)
+    put(box, "scan", 6)
+    put(box, "clock", 6)
+    tick, inputs = box.take_latest(0.5)
+    assert tick == 6 and estimate_tick(inputs) == 6
+    assert box.drops.counts == {}
+
+
+def test_the_estimate_of_the_scans_tick_is_waited_for_when_it_has_not_come_yet():
+    box = mapper_inbox()
+    put(box, "estimate/ekf", 5)
+    put(box, "scan", 6)
+    put(box, "clock", 6)
+    late = threading.Timer(MATCH_WAIT_S / 5, put, (box, "estimate/ekf", 6))
+    late.start()
+    got = box.take_latest(1.0)
+    late.join()
+    assert got is not None and estimate_tick(got[1]) == 6 and box.drops.counts == {}
+
+
+def test_an_estimate_that_never_comes_gives_the_nearest_older_one_counted():
+    box = mapper_inbox()
+    put(box, "estimate/ekf", 4)
+    put(box, "estimate/ekf", 5)
+    put(box, "scan", 6)
+    put(box, "clock", 6)
+    t0 = time.monotonic()
+    got = box.take_latest(1.0)
+    assert got is not None and estimate_tick(got[1]) == 5
+    assert time.monotonic() - t0 >= MATCH_WAIT_S * 0.9
+    assert box.drops.counts == {"estimate/ekf": 1}
+
+
+def test_a_lost_estimate_gives_the_nearest_held_without_waiting():
+    box = mapper_inbox()
+    for k in (4, 5, 7, 8):
+        put(box, "estimate/ekf", k)
+    put(box, "scan", 6)
+    put(box, "clock", 6)
+    got = box.take_latest(MATCH_WAIT_S / 5)  # no wait: a newer estimate says tick 6's is gone
+    assert got is not None and estimate_tick(got[1]) == 7 and box.drops.counts == {"estimate/ekf": 1}
+
+
+def test_a_scan_is_handed_over_once():
+    box = mapper_inbox()
+    for k in range(13):
+        put(box, "estimate/ekf", k)
+    put(box, "scan", 6)
+    put(box, "clock", 6)
+    assert box.take_latest(0.5)[0] == 6
+    put(box, "clock", 12)  # the scan of tick 12 is still on its way
+    assert box.take_latest(0.05) is None
+    put(box, "scan", 12)
+    tick, inputs = box.take_latest(0.5)
+    assert tick == 12 and estimate_tick(inputs) == 12
+
+
+def test_a_due_tick_is_kept_when_the_clock_moves_on_before_its_inputs():
+    box = mapper_inbox()
+    put(box, "clock", 6)
+    put(box, "clock", 7)  # the mapper does not run at 7: 6 is still due
+    put(box, "scan", 6)
+    put(box, "estimate/ekf", 6)
+    put(box, "estimate/ekf", 7)
+    tick, inputs = box.take_latest(0.5)
+    assert tick == 6 and estimate_tick(inputs) == 6
+
+
+def test_old_estimates_are_let_go():
+    box = mapper_inbox()
+    for k in range(1000):
+        put(box, "estimate/ekf", k)
+    assert len(box._history["estimate/ekf"]) <= 121
+    assert 999 in box._history["estimate/ekf"]
+
+
+def test_a_process_without_matched_inputs_takes_the_newest():
+    box = Inbox("controller", inputs_of("controller"), True, RateLimitedLog(logging.getLogger("test")))
+    box.callback("goal_pose")(encode(sample("goal_pose", 0), TOPICS["goal_pose"].msgtype))
+    for k in range(9):
+        put(box, "estimate/ekf", k)
+    put(box, "scan", 6)
+    put(box, "map_odom", 6)
+    put(box, "clock", 7)
+    tick, inputs = box.take_latest(0.5)
+    assert tick == 7 and estimate_tick(inputs) == 8
