@@ -282,7 +282,13 @@ class MapperParams:
     match_max_sigma_m: float = 0.02  # [m] an x-y direction is constrained when its sd is within this
     match_max_sigma_rad: float = 0.01  # [rad] the heading likewise
     match_early_scans: int = 10  # while fewer scans are in the map, one that cannot be matched is trusted
-    match_gain: float = 0.5  # share of each scan's best fit taken into the correction
+    # share of each scan's best fit taken into the correction, in x-y and in the heading. The
+    # heading is what a match fixes best (every wall); taken part way, the correction trailed
+    # odometry's heading drift through a new aisle and the map was built on along it. x-y along an
+    # aisle is fixed only near its ends, and there a fit scatters by a centimetre: averaged over
+    # more scans, less of that is left in the correction when the aisle stops fixing it.
+    match_gain: float = 0.25
+    match_yaw_gain: float = 1.0
     # a map_server YAML (common/mapfile.py; `zenav run --map`): localise against that map with
     # mapping off; "" maps as the robot goes
     prior_map: str = ""

@@ -163,7 +163,7 @@ class MapperCore:
         """(the scan's pose in the map, trusted): the estimate moved by map_from_odom and refined by
         the correlative search (scan_match.correlative_match) in a window sized by the motion and
         the estimate's covariance since the last accepted match; map_from_odom moves match_gain
-        of the way to the fit in the directions the match constrains.
+        (match_yaw_gain in the heading) of the way to the fit in the directions the match constrains.
 
         The estimate drifts (odometry and IMU only: a few cm on a short route, a metre over 100 m);
         inserted as is, each scan would smear the walls by that much. A pose is trusted when the
@@ -188,9 +188,9 @@ class MapperCore:
             return base, False
         self.counts["matched"] += 1
         self.motion.restart(cov)
-        k = p.match_gain
+        k, kth = p.match_gain, p.match_yaw_gain
         fitted = (base[0] + step[0], base[1] + step[1], base[2] + step[2])
-        moved = (base[0] + k * step[0], base[1] + k * step[1], base[2] + k * step[2])
+        moved = (base[0] + k * step[0], base[1] + k * step[1], base[2] + kth * step[2])
         self.map_from_odom = compose(moved, invert(odom_from_lidar))
         return fitted, constrained[2] and (constrained[0] or constrained[1])
 

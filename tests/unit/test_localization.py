@@ -91,6 +91,7 @@ def test_an_estimate_that_drifts_across_the_corridor_is_held_on_the_map():
     assert abs(drifted[1] - truth[1]) > 0.19
     assert errors[:, 0].max() < 0.02 and errors[:, 1].max() < 0.005
     # the scan goes in at the fit, and map <- odom takes the estimate match_gain of the way there
-    k = core.params.match_gain
+    # in x-y and match_yaw_gain in the heading
+    gains = (core.params.match_gain,) * 2 + (core.params.match_yaw_gain,)
     assert compose(core.map_from_odom, drifted) == pytest.approx(
-        tuple(b + k * (f - b) for b, f in zip(base, fitted)), abs=1e-9)
+        tuple(b + k * (f - b) for b, f, k in zip(base, fitted, gains)), abs=1e-9)
