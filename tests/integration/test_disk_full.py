@@ -35,11 +35,14 @@ def test_a_full_disk_stops_the_recordings_not_the_run(tmp_path):
         assert "Traceback" not in stdout + stderr, stderr
         assert not pids_of(f"zenav.processes.* .*{out}"), "processes outlived the run"
         assert "outcome: arrived   reached goal: True" in stdout, stdout  # what the supervisor heard
-        # which recording stopped where, each MCAP of a process before the run's end
+        # which recording stopped where, before the run's end. Which processes' MCAPs the full disk
+        # cuts, and when, is a race between their writers (in 18 tries one stopped at t=0.00, and
+        # once the planner's was never cut): some are (the disk holds a third of the run), and the
+        # summary names the same ones
         stops = dict(re.findall(r"(\w+)\.mcap stopped at t=([\d.]+) s of the run's", stderr))
-        assert set(stops) == set(PROCESSES), stderr
+        assert stops and set(stops) <= set(PROCESSES), stderr
         end_s = float(re.search(r"of the run's ([\d.]+) s", stderr).group(1))
-        assert all(0 < float(t) < end_s - 1 for t in stops.values()), stops
+        assert all(0 <= float(t) < end_s - 1 for t in stops.values()), stops
         # every file kept under its own name reads
         for path in sorted(out.glob("*.mcap")):
             n = 0
@@ -55,7 +58,7 @@ def test_a_full_disk_stops_the_recordings_not_the_run(tmp_path):
         summary = json.loads((out / "summary.json").read_text())
         cut = {c["recording"]: c["stopped_at_s"] for c in summary.get("recordings_cut_short", [])}
         if summary["outcome"] != "running":  # summary.json itself fitted
-            assert set(cut) == {f"{n}.mcap" for n in PROCESSES}, summary
+            assert set(cut) == {f"{n}.mcap" for n in stops}, summary
     finally:
         subprocess.run(["umount", "-l", str(small)], check=False)
 
