@@ -74,7 +74,10 @@ MIN_IOU = MIN_DEFAULT_IOU
 MIN_INSERTED_SHARE = 0.9
 
 
-@pytest.mark.parametrize("seed,mode", [(2, "odom_only+map"), (3, "dead_reckoning+map"), (13, "ekf+map")])
+# odom_only+map seed 8 locked the map a cell off while the correction took half of each match's
+# heading (0.060 m RMS, IoU 0.489): odometry's heading drift through the first aisle went into the map
+@pytest.mark.parametrize("seed,mode", [(2, "odom_only+map"), (3, "dead_reckoning+map"), (13, "ekf+map"),
+                                       (8, "odom_only+map")])
 def test_every_drive_mode_localises_and_maps_on_several_seeds(tmp_path, seed, mode):
     summary = run("default", tmp_path / "run", "--seed", str(seed), "--drive-with", mode)
     loc, fig = summary["localization"], summary["map"]["lidar_plane"]
