@@ -2,7 +2,8 @@
 
 Callbacks decode and check only; garbage is counted, logged (rate-limited) and dropped. The main
 thread takes a tick once it holds every input the schedule says is due (lockstep), or the newest
-inputs on each clock (realtime)."""
+inputs at the newest clock tick it runs at (realtime; an input taken at another's stamp, the
+mapper's estimate at its scan's, is looked up there)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import bisect
 import threading
 import time
 
-from zenav.common.errors import CodecError, MessageRejected
+from zenav.common.errors import CodecError, ConfigError, MessageRejected
 from zenav.common.protocol import codec, messages
 from zenav.common.protocol.clock import ns_to_tick
 from zenav.common.protocol.codec import decode
@@ -25,9 +26,11 @@ SKIPPED_AFTER_S = 1.0
 # a payload longer than this that repeats the previous one but for its stamp is not decoded again
 REPEAT_MIN_BYTES = 256
 # realtime: a process whose input is taken at another's stamp (the mapper's estimate at its scan's
-# stamp) waits this long for it, then takes the nearest older one; estimates are kept this many
-# ticks back for the lookup
+# stamp) waits this long for it, then takes the nearest held if that is within MATCH_MAX_OFF_TICKS,
+# else drops the scan (a pose another tick's is what smeared the maps); a matched topic's messages
+# are kept MATCH_HISTORY_TICKS back for the lookup
 MATCH_WAIT_S = 0.05
+MATCH_MAX_OFF_TICKS = 1
 MATCH_HISTORY_TICKS = 60
 # [ms] edges of the wait histograms: 10 us to 100 s, 20 bins a decade (a bin 12 % wide), so a long
 # run's wait figures take constant memory
@@ -60,7 +63,13 @@ class Inbox:
         self._matched = [i for i in inputs if i.at_stamp_of]
         self._history: dict[str, dict[int, object]] = {i.topic: {} for i in self._matched}
         self._anchored: dict[str, int] = {i.at_stamp_of: -1 for i in self._matched}
-        self._match_since: tuple[int, float] = (-1, 0.0)  # (anchor tick, when all else was there)
+        unlagged_inputs = {i.topic for i in inputs if i.lag == 0 and not i.latched}
+        for i in self._matched:
+            if i.topic not in unlagged_inputs or i.at_stamp_of not in unlagged_inputs:
+                raise ConfigError(f"{process}: input {i.topic} taken at the stamp of {i.at_stamp_of}: "
+                                  "both must be unlagged scheduled inputs")
+        # (anchor tick, when take_latest first found its matched inputs missing at its stamp)
+        self._match_since: tuple[int, float] = (-1, 0.0)
         self._due = -1  # realtime: the newest clock tick at which this process runs
         self.first_tick: int | None = None  # the tick this process joined at (its first clock)
         self._newest_clock = -1
@@ -186,7 +195,7 @@ class Inbox:
         history = self._history.get(topic_name)
         if history is not None:
             history[tick] = msg
-            if len(history) > 2 * MATCH_HISTORY_TICKS:
+            if next(iter(history)) < tick - MATCH_HISTORY_TICKS:  # the first kept is the oldest come
                 for old in [k for k in history if k < tick - MATCH_HISTORY_TICKS]:
                     del history[old]
         if tick >= self._latest.get(topic_name, (-1,))[0]:
@@ -306,18 +315,21 @@ class Inbox:
         return now - self._rest_since[1] >= SKIPPED_AFTER_S
 
     def take_latest(self, timeout_s: float) -> tuple[int, dict] | None:
-        """Realtime: the newest clock tick this process runs at, once handed over, with the newest
-        of every input held, once every unlagged input has come at least once (a lagged one the
-        shell does without, as after a lockstep restart). An input taken at another's stamp (the
-        mapper's estimate at its scan's) waits for that other to be newer than the last handed
-        over, and for itself at that stamp up to MATCH_WAIT_S: then the nearest held is taken, and
-        a miss is counted as a drop."""
+        """Realtime: the newest of every input held, once every unlagged input has come at least
+        once (a lagged one the shell does without, as after a lockstep restart), at the newest
+        clock tick this process runs at, once. A process with an input taken at another's stamp
+        (the mapper's estimate at its scan's) handles each of those others (its scans) once, at its
+        stamp instead: it waits for that input at the stamp up to MATCH_WAIT_S, then takes the
+        nearest held within MATCH_MAX_OFF_TICKS (counted as a drop); with none, the scan is
+        dropped and counted, and the next is waited for."""
         needed = [i for i in self.inputs if i.lag == 0 or i.latched]
 
         def ready() -> bool:
-            return (self._due > self.last_handled
-                    and all(i.topic in (self._latched if i.latched else self._latest) for i in needed)
-                    and all(self._latest[a][0] > k for a, k in self._anchored.items()))
+            if not all(i.topic in (self._latched if i.latched else self._latest) for i in needed):
+                return False
+            if self._anchored:
+                return all(self._latest[a][0] > k for a, k in self._anchored.items())
+            return self._due > self.last_handled
 
         end = time.monotonic() + timeout_s
         with self._cv:
@@ -325,18 +337,20 @@ class Inbox:
                 if not self._cv.wait_for(ready, max(0.0, end - time.monotonic())):
                     return None
                 wait_s = self._match_wait()
-                if wait_s <= 0.0:
+                if wait_s > 0.0:
+                    if time.monotonic() >= end:
+                        return None
+                    self._cv.wait(min(wait_s, end - time.monotonic()))
+                    continue
+                matched = {i.topic: self._at_stamp(i) for i in self._matched}
+                for a in self._anchored:
+                    self._anchored[a] = self._latest[a][0]
+                if all(m is not None for m in matched.values()):
                     break
-                self._cv.wait(min(wait_s, max(0.0, end - time.monotonic())))
-                if time.monotonic() >= end and self._match_wait() > 0.0:
-                    return None
-            tick = self._due
+            tick = max(self._anchored.values()) if self._anchored else self._due
             out = {n: m for n, (_, m) in self._latest.items()}
             out.update(self._latched)
-            for i in self._matched:
-                out[i.topic] = self._at_stamp(i)
-            for a in self._anchored:
-                self._anchored[a] = self._latest[a][0]
+            out.update(matched)
             self.last_handled = tick
             return tick, out
 
@@ -355,14 +369,19 @@ class Inbox:
         return max(0.0, MATCH_WAIT_S - (now - self._match_since[1]))
 
     def _at_stamp(self, spec: Input):
-        """The message of `spec`'s topic at its anchor's stamp, else the nearest held (counted as a
-        drop: the pose it gives is another tick's) (call with the lock)."""
+        """The message of `spec`'s topic at its anchor's stamp, else the nearest held within
+        MATCH_MAX_OFF_TICKS (counted as a drop: the pose it gives is another tick's), else None,
+        the anchor's message dropped and counted (call with the lock)."""
         history, at = self._history[spec.topic], self._latest[spec.at_stamp_of][0]
         if at in history:
             return history[at]
         nearest = min(history, key=lambda k: (abs(k - at), -k))
-        self.drops.drop(spec.topic, f"none at the stamp of {spec.at_stamp_of} (tick {at}): took tick {nearest}")
-        return history[nearest]
+        if abs(nearest - at) <= MATCH_MAX_OFF_TICKS:
+            self.drops.drop(spec.topic, f"none at the stamp of {spec.at_stamp_of} (tick {at}): took tick {nearest}")
+            return history[nearest]
+        self.drops.drop(spec.at_stamp_of, f"tick {at} left out: no {spec.topic} within "
+                        f"{MATCH_MAX_OFF_TICKS} tick of it (the nearest: {nearest})")
+        return None
 
     def take_resend_request(self) -> bool:
         with self._cv:

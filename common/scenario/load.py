@@ -96,6 +96,9 @@ def _check_values(s: Scenario, where: str) -> None:
                           f"{r.motor_torque_limit_nm}")
     if not 0 <= r.motor_gain_mismatch < 1:
         raise ConfigError(f"{where}: robot.motor_gain_mismatch: expected 0 <= g < 1, got {r.motor_gain_mismatch}")
+    gains = {k: getattr(s.mapper, k) for k in ("match_gain", "match_yaw_gain")}
+    if any(not 0 < g <= 1 for g in gains.values()):
+        raise ConfigError(f"{where}: mapper: expected 0 < gain <= 1, got {gains}")
     if s.ekf.odom_mode not in ("velocity", "pose"):
         raise ConfigError(f"{where}: ekf.odom_mode: expected velocity or pose, got {s.ekf.odom_mode!r}")
     if s.planner.planner not in PlannerParams.PLANNERS:

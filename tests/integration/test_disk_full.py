@@ -49,7 +49,8 @@ def test_a_full_disk_stops_the_recordings_not_the_run(tmp_path):
             for _, msgtype, log_ns, raw in read_mcap(path):
                 decode(raw, msgtype)
                 n += 1
-            assert n > 0 or path.name == "supervisor.mcap", path
+            # one cut at t=0 may hold no message (the disk was full before its first)
+            assert n > 0 or path.name == "supervisor.mcap" or float(stops.get(path.stem, 1)) == 0, path
         for path in sorted(out.glob("*.rrd")):
             if not path.name.endswith(".partial.rrd"):
                 assert rrd_verifies(path), path

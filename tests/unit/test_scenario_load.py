@@ -107,6 +107,12 @@ def test_a_negative_sigma_is_refused(tmp_path):
     assert "noise.gyro_sigma_radps: expected a number >= 0" in msg
 
 
+@pytest.mark.parametrize("key,value", [("match_gain", 0.0), ("match_yaw_gain", 1.5)])
+def test_a_scan_match_gain_outside_0_to_1_is_refused(tmp_path, key, value):
+    msg = error_of(write(tmp_path, top=f"[mapper]\n{key} = {value}\n"))
+    assert "mapper: expected 0 < gain <= 1" in msg and key in msg
+
+
 def test_a_profile_fills_what_the_file_leaves_out_and_the_file_wins(tmp_path):
     s = load(write(tmp_path, top='[noise]\nprofile = "study"\nodom_xy_sigma_m = 0.2\n'))
     assert s.noise.odom_xy_sigma_m == 0.2
