@@ -30,16 +30,22 @@ def put(box: Inbox, name: str, tick: int) -> None:
     box.callback(name)(encode(msg, TOPICS[name].msgtype))
 
 
+def scan_with_estimates(estimates, scan: int) -> Inbox:
+    """A mapper's inbox holding `estimates` (ticks), then the scan and the clock of tick `scan`."""
+    box = mapper_inbox()
+    for k in estimates:
+        put(box, "estimate/ekf", k)
+    put(box, "scan", scan)
+    put(box, "clock", scan)
+    return box
+
+
 def estimate_tick(inputs: dict) -> int:
     return messages.stamp_ns(inputs["estimate/ekf"]) // tick_to_ns(1)
 
 
 def test_the_mapper_is_handed_the_estimate_of_its_scans_tick_not_the_newest():
-    box = mapper_inbox()
-    for k in range(9):
-        put(box, "estimate/ekf", k)
-    put(box, "scan", 6)
-    put(box, "clock", 6)
+    box = scan_with_estimates(range(9), 6)
     tick, inputs = box.take_latest(0.5)
     assert tick == 6 and estimate_tick(inputs) == 6
     assert box.drops.counts == {}
@@ -59,11 +65,7 @@ def test_the_estimate_of_the_scans_tick_is_waited_for_when_it_has_not_come_yet(m
 
 
 def test_an_estimate_that_never_comes_gives_the_nearest_older_one_counted():
-    box = mapper_inbox()
-    put(box, "estimate/ekf", 4)
-    put(box, "estimate/ekf", 5)
-    put(box, "scan", 6)
-    put(box, "clock", 6)
+    box = scan_with_estimates((4, 5), 6)
     t0 = time.monotonic()
     got = box.take_latest(1.0)
     assert got is not None and estimate_tick(got[1]) == 5
@@ -72,21 +74,13 @@ def test_an_estimate_that_never_comes_gives_the_nearest_older_one_counted():
 
 
 def test_a_lost_estimate_gives_the_nearest_held_without_waiting():
-    box = mapper_inbox()
-    for k in (4, 5, 7, 8):
-        put(box, "estimate/ekf", k)
-    put(box, "scan", 6)
-    put(box, "clock", 6)
+    box = scan_with_estimates((4, 5, 7, 8), 6)
     got = box.take_latest(MATCH_WAIT_S / 5)  # no wait: a newer estimate says tick 6's is gone
     assert got is not None and estimate_tick(got[1]) == 7 and box.drops.counts == {"estimate/ekf": 1}
 
 
 def test_a_scan_is_handed_over_once():
-    box = mapper_inbox()
-    for k in range(13):
-        put(box, "estimate/ekf", k)
-    put(box, "scan", 6)
-    put(box, "clock", 6)
+    box = scan_with_estimates(range(13), 6)
     assert box.take_latest(0.5)[0] == 6
     put(box, "clock", 12)  # the scan of tick 12 is still on its way
     assert box.take_latest(0.05) is None
@@ -97,11 +91,7 @@ def test_a_scan_is_handed_over_once():
 
 def test_an_estimate_more_than_a_tick_off_the_scan_drops_the_scan(monkeypatch):
     monkeypatch.setattr(inbox_module, "MATCH_WAIT_S", 0.01)
-    box = mapper_inbox()
-    for k in range(3):  # the estimator stopped at tick 2
-        put(box, "estimate/ekf", k)
-    put(box, "scan", 6)
-    put(box, "clock", 6)
+    box = scan_with_estimates(range(3), 6)  # the estimator stopped at tick 2
     assert box.take_latest(0.3) is None
     assert box.drops.counts == {"scan": 1}
     put(box, "estimate/ekf", 12)
