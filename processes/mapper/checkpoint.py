@@ -32,7 +32,7 @@ def snapshot(core: MapperCore) -> dict[str, np.ndarray]:
 def _layers(core: MapperCore) -> dict[str, np.ndarray]:
     """The layers a mapping core is rebuilt from, by name; the matcher's only when it keeps its own."""
     layers = {"log_odds": core.log_odds, "voxels": core.voxels, "observed": core.observed}
-    if core.match_log_odds is not core.log_odds:
+    if core.keeps_match_layer:
         layers.update(match_log_odds=core.match_log_odds, match_observed=core.match_observed)
     return layers
 

@@ -111,7 +111,7 @@ class MapperCore:
             self.counts["untrusted"] += 1
             return
         walk = sweep_walk(self.grid, sweep)
-        two = self.match_log_odds is not self.log_odds
+        two = self.keeps_match_layer
         # a beam without a return stops at a wall either layer holds. The map layer's cut reads both
         # layers before this sweep; the matcher's reads the map's layer after this sweep went into
         # it (measured so; reading both before would make the two cuts the same)
@@ -126,6 +126,11 @@ class MapperCore:
         self.updates += 1
         self.counts["inserted"] += 1
         self._refresh(touched)
+
+    @property
+    def keeps_match_layer(self) -> bool:
+        """The matcher scores against a 2D layer of its own (a clearing margin), not the map's."""
+        return self.match_log_odds is not self.log_odds
 
     def _insert_layer(self, walk: Walk, layer: np.ndarray, observed: np.ndarray, keep_m: np.ndarray | None,
                       also_blocking: np.ndarray | None) -> np.ndarray:
