@@ -166,10 +166,12 @@ height_m = 1.0
 """
 
 
-def corridor(folder: Path) -> Path:
-    """CORRIDOR written as a scenario file in `folder`, for `--scenario`."""
+def corridor(folder: Path, round_trip: bool = False) -> Path:
+    """CORRIDOR written as a scenario file in `folder`, for `--scenario`; `round_trip`: a second
+    goal back at the start, for a run twice as long."""
     path = Path(folder) / "corridor.toml"
-    path.write_text(CORRIDOR)
+    back = '\n[[goals]]\npose = [1.2, 2.0, 3.14159]\n' if round_trip else ""
+    path.write_text(CORRIDOR.replace("\n[world]", back + "\n[world]", 1))
     return path
 
 

@@ -34,6 +34,7 @@ FAR_FUTURE_NS = tick_to_ns(10**9)
 PROCESSES = ("sim", "estimator", "mapper", "planner", "controller")
 LOG_EVERY_S = RateLimitedLog(None).every_s  # [s] at most one "dropped" line per topic this often
 FORGED_V_MPS = -0.8  # a late, well-formed copy of each cmd_vel: full speed backwards
+FORGE_LATE_S = 0.01  # [s] wall: how long after the real cmd_vel its copy goes out
 
 
 def non_finite_variants(msg, msgtype: str):
@@ -96,7 +97,7 @@ def test_bad_input_on_every_topic_is_dropped_and_the_run_carries_on(tmp_path):
     out = tmp_path / "fuzz"
     env = dict(os.environ, RERUN_ANALYTICS="0")
     proc = subprocess.Popen([sys.executable, "-m", "zenav.processes.supervisor", "run", "--out", str(out),
-                             "--quiet", "--listen", f"tcp/127.0.0.1:{port}", "--scenario", str(corridor(tmp_path))], cwd=REPO, env=env,
+                             "--quiet", "--listen", f"tcp/127.0.0.1:{port}", "--scenario", str(corridor(tmp_path, round_trip=True))], cwd=REPO, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     stop = threading.Event()
     sent = {"n": 0, "rounds": 0}  # rounds: whole corpora sent while every process was up
@@ -108,11 +109,11 @@ def test_bad_input_on_every_topic_is_dropped_and_the_run_carries_on(tmp_path):
             while not stop.is_set() and _size(out / "sim.mcap") < 50_000:
                 time.sleep(0.1)
             corpora = {name: corpus(name, tick_to_ns(10**6)) for name in pubs}
-            # a flood first: 3 s at 10x each scheduled topic's rate of messages
-            # stamped in the past, then the whole corpus of every topic once a second
+            # a flood first: 2 s at 10x each scheduled topic's rate of messages
+            # stamped in the past, then the whole corpus of every topic five times a second
             stale = {name: encode(sample(name, 0), TOPICS[name].msgtype) for name in pubs
                      if TOPICS[name].period_ticks is not None}
-            t_end = time.monotonic() + 3.0
+            t_end = time.monotonic() + 2.0
             while not stop.is_set() and time.monotonic() < t_end:
                 for name, raw in stale.items():
                     rate = TOPICS[name].rate_hz or 1.0
@@ -128,14 +129,17 @@ def test_bad_input_on_every_topic_is_dropped_and_the_run_carries_on(tmp_path):
                         sent["n"] += 1
                 if up and len(pids_of(f"zenav.processes.({'|'.join(PROCESSES)}) .*{out}")) == len(PROCESSES):
                     sent["rounds"] += 1
-                stop.wait(1.0)
+                stop.wait(0.2)
 
     def forge() -> None:
-        """Right after each real cmd_vel, a well-formed copy for the same tick that would drive the
-        robot backwards: the first valid message per topic and tick wins, so it never does."""
+        """FORGE_LATE_S after each real cmd_vel, a well-formed copy for the same tick that would
+        drive the robot backwards: the first valid message per topic and tick wins, so it never
+        does. (A copy that races the real one, within a millisecond, can come first: on an open bus
+        nothing tells them apart; TLS with access control, docs/security.md, refuses the forger.)"""
         import queue
 
-        copies: queue.Queue[bytes] = queue.Queue()
+        copies: queue.Queue[tuple[float, bytes]] = queue.Queue()  # (when it goes out, payload)
+        copied: set[int] = set()  # stamps copied once: the session hears its own copies too
 
         def on_cmd(raw: bytes) -> None:  # never blocks the bus: the copy goes out from this thread
             try:  # the fuzzer's cmd_vel comes by too: only the controller's real ones are copied
@@ -143,17 +147,22 @@ def test_bad_input_on_every_topic_is_dropped_and_the_run_carries_on(tmp_path):
                 stamp = messages.stamp_ns(msg)
             except Exception:  # noqa: BLE001
                 return
-            if not messages.non_finite_field(msg, TOPICS["cmd_vel"].msgtype) and stamp < tick_to_ns(10**5):
-                copies.put(encode(messages.twist_stamped(stamp, FORGED_V_MPS, 0.0), TOPICS["cmd_vel"].msgtype))
+            if not messages.non_finite_field(msg, TOPICS["cmd_vel"].msgtype) and stamp < tick_to_ns(10**5) \
+                    and stamp not in copied:
+                copied.add(stamp)
+                copies.put((time.monotonic() + FORGE_LATE_S,
+                            encode(messages.twist_stamped(stamp, FORGED_V_MPS, 0.0), TOPICS["cmd_vel"].msgtype)))
 
         with Bus.open(connect=[f"tcp/127.0.0.1:{port}"], connect_timeout_s=60) as bus:
             pub = bus.publisher("cmd_vel")
             bus.subscribe("cmd_vel", on_cmd)
             while not stop.is_set():
                 try:
-                    pub.put(copies.get(timeout=0.1))
+                    due, raw = copies.get(timeout=0.1)
                 except queue.Empty:
                     continue
+                time.sleep(max(0.0, due - time.monotonic()))
+                pub.put(raw)
                 sent["forged"] = sent.get("forged", 0) + 1
 
     threads = [threading.Thread(target=fuzz, daemon=True), threading.Thread(target=forge, daemon=True)]
