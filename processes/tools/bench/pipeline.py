@@ -168,7 +168,8 @@ def _process_figures(sampler: ProcSampler, fig: dict) -> dict:
         procs[name] = {"cpu_s_total": last["cpu_s"], "peak_rss_mb": last["hwm_mb"],
                        "cpu_s_per_sim_s": steady / sim_s if steady is not None and sim_s else None}
         if steady and sim_s:
-            groups = {g: sampler.cpu_between(name, fig["t_first"], fig["t_last"], g) for g in last["threads"]}
+            full = sampler.last(name, full=True) or {}
+            groups = {g: sampler.cpu_between(name, fig["t_first"], fig["t_last"], g) for g in full.get("threads", {})}
             procs[name]["threads_cpu_s_per_sim_s"] = {g: round(v / sim_s, 4) for g, v in
                                                       sorted(groups.items(), key=lambda kv: -(kv[1] or 0)) if v and v > 0}
     return procs

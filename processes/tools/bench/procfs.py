@@ -25,8 +25,10 @@ def children(pid: int) -> list[int]:
     return out
 
 
-def proc_sample(pid: int) -> dict | None:
-    """cpu_s (utime + stime), rss_mb, hwm_mb and the process name (`-m zenav.processes.X` -> X) of pid."""
+def proc_sample(pid: int, full: bool = True) -> dict | None:
+    """cpu_s (utime + stime), rss_mb, hwm_mb and the process name (`-m zenav.processes.X` -> X) of
+    pid; `full`: also pss_mb and the CPU by thread group ("threads"), which cost ~40x as much to
+    read (smaps_rollup walks the process's page tables, under its memory map's lock)."""
     try:
         stat = Path(f"/proc/{pid}/stat").read_text()
         status = Path(f"/proc/{pid}/status").read_text()
@@ -40,8 +42,10 @@ def proc_sample(pid: int) -> dict | None:
     name = next((c.decode().split(".")[-1] for c, prev in zip(cmd[1:], cmd) if prev == b"-m"), None)
     if name is None:
         return None  # not one of ours (a helper a library spawned, or a zombie)
-    return {"name": name, "cpu_s": cpu, "rss_mb": mem.get("VmRSS", 0.0), "hwm_mb": mem.get("VmHWM", 0.0),
-            "pss_mb": pss_mb(pid), "threads": thread_cpu(pid)}
+    out = {"name": name, "cpu_s": cpu, "rss_mb": mem.get("VmRSS", 0.0), "hwm_mb": mem.get("VmHWM", 0.0)}
+    if full:
+        out.update(pss_mb=pss_mb(pid), threads=thread_cpu(pid))
+    return out
 
 
 def pss_mb(pid: int) -> float:
@@ -80,21 +84,29 @@ def thread_cpu(pid: int) -> dict[str, float]:
 
 
 class ProcSampler(threading.Thread):
-    """Samples the supervisor and its children every `period_s`; keeps the timeline."""
+    """Samples the supervisor and its children every `period_s`, and their PSS and threads every
+    `full_every`-th time; keeps the timeline.
 
-    def __init__(self, pid: int, period_s: float = 0.2):
+    A full pass over a run's six processes costs ~16 ms of CPU (30 ms wall) on the 2-core build
+    machine, a cheap one ~0.4 ms: every 0.2 s that was ~8 % of a core beside the run it measures, in
+    bursts that stalled the pipeline's ticks (VmHWM is the kernel's own peak of each RSS, so the cheap
+    samples lose nothing there; the PSS peak is sampled once a second)."""
+
+    def __init__(self, pid: int, period_s: float = 0.2, full_every: int = 5):
         super().__init__(daemon=True)
-        self.pid, self.period_s = pid, period_s
+        self.pid, self.period_s, self.full_every = pid, period_s, full_every
         self.timeline: list[tuple[float, dict[str, dict]]] = []
         self.pids: dict[str, int] = {}
         self.done = threading.Event()
 
     def run(self) -> None:
+        n = 0
         while not self.done.is_set():
             now = time.monotonic()
             snap = {}
+            full, n = n % self.full_every == 0, n + 1
             for pid in [self.pid] + children(self.pid):
-                s = proc_sample(pid)
+                s = proc_sample(pid, full)
                 if s is not None:
                     snap[s["name"]] = s
                     self.pids[s["name"]] = pid
@@ -106,7 +118,7 @@ class ProcSampler(threading.Thread):
         """CPU seconds `name` (or one of its thread groups) used between wall times t_a and t_b,
         from the samples inside, scaled to the whole interval."""
         pts = [(t, s[name]["cpu_s"] if thread is None else s[name]["threads"].get(thread, 0.0))
-               for t, s in self.timeline if name in s]
+               for t, s in self.timeline if name in s and (thread is None or "threads" in s[name])]
         inside = [p for p in pts if t_a <= p[0] <= t_b]
         if len(inside) < 2:
             return None
@@ -122,12 +134,14 @@ class ProcSampler(threading.Thread):
         for _, snap in self.timeline:
             for name, smp in snap.items():
                 peaks[name] = max(peaks.get(name, 0.0), smp["hwm_mb"])
-            pss.append(sum(smp.get("pss_mb", 0.0) for smp in snap.values()))
+            if any("pss_mb" in smp for smp in snap.values()):
+                pss.append(sum(smp.get("pss_mb", 0.0) for smp in snap.values()))
         return {"summed_peak_rss_mb": round(sum(peaks.values()), 1), "peak_summed_pss_mb": round(max(pss), 1)}
 
-    def last(self, name: str) -> dict | None:
-        """The latest sample of process `name`, or None when it was never seen."""
+    def last(self, name: str, full: bool = False) -> dict | None:
+        """The latest sample of process `name` (`full`: the latest with its PSS and threads), or
+        None when there is none."""
         for _, s in reversed(self.timeline):
-            if name in s:
+            if name in s and (not full or "threads" in s[name]):
                 return s[name]
         return None

@@ -25,7 +25,7 @@ def start_py_spy(py_spy: str, sup_pid: int, observer, duration_s: float, out: Pa
         time.sleep(0.05)
     spies = []
     for pid in [sup_pid] + children(sup_pid):
-        s = proc_sample(pid)
+        s = proc_sample(pid, full=False)  # its name
         if s is None:
             continue
         spies.append(subprocess.Popen(
