@@ -48,9 +48,25 @@ class Topic:
 SCAN_PERIOD = 6  # 10 Hz
 # Streams that change every tick go to Rerun at 10 Hz (the robot's pose at 30 Hz): each log has a
 # cost, more under load (docs/benchmarks.md), and every tick's values are in the MCAP and the
-# summary anyway.
+# summary anyway. They go out away from the busy ticks of the map period: phase 0 has the scan
+# (the mapper's update, the controller's guard), phase 3 the planner's query; the 10 Hz logs at
+# phase 2 and the pose at odd ticks (at phase 0 they lengthened the scan ticks' latency).
 LIVE_EVERY_TICKS = SCAN_PERIOD
+LIVE_PHASE = 2
 POSE_EVERY_TICKS = 2
+POSE_PHASE = 1
+
+
+def live_log_due(tick: int) -> bool:
+    """A 10 Hz Rerun log (trails, metrics) goes out at this tick."""
+    return tick % LIVE_EVERY_TICKS == LIVE_PHASE
+
+
+def pose_log_due(tick: int) -> bool:
+    """The robot's pose goes to Rerun at this tick (30 Hz)."""
+    return tick % POSE_EVERY_TICKS == POSE_PHASE
+
+
 # The map and costmap images (whole-grid, the dearest logs; docs/benchmarks.md) go to Rerun at
 # 2 Hz, with the scan drawn over them; every map is in the mapper's MCAP.
 MAP_IMAGE_EVERY_TICKS = 5 * SCAN_PERIOD

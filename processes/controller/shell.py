@@ -24,7 +24,7 @@ from zenav.common.drive_pose import DriveInputs
 from zenav.common.errors import MessageRejected
 from zenav.common.protocol import messages
 from zenav.common.protocol.clock import DT_S, tick_to_ns
-from zenav.common.protocol.topics import LIVE_EVERY_TICKS
+from zenav.common.protocol.topics import live_log_due
 from zenav.common.runtime.loop import run_process
 from zenav.processes.controller.core import ControllerCore
 from zenav.processes.controller.guard import FLOOR_Z_M, points_in_height_band, scan_points_base
@@ -64,7 +64,7 @@ class Shell:
             cmd = self.core.step(pose, self.plan, goal)
         if cmd.mode == "track" and cmd.guard_mps < self.ctx.scenario.controller.cruise_speed_mps:
             self.ctx.stats["guard_ticks"] += 1
-        if tick % LIVE_EVERY_TICKS == 0:
+        if live_log_due(tick):
             self.ctx.rerun.scalars("metrics/cmd_vel", [cmd.v, cmd.w])
             if pose is not None:
                 self.ctx.rerun.trail("drive", pose[0], pose[1])

@@ -15,7 +15,7 @@ import json
 from zenav.common.errors import MessageRejected
 from zenav.common.protocol import messages
 from zenav.common.protocol.clock import ns_to_tick, tick_to_ns
-from zenav.common.protocol.topics import LIVE_EVERY_TICKS
+from zenav.common.protocol.topics import live_log_due
 from zenav.common.runtime.atomic import replace_whole
 from zenav.common.runtime.loop import run_process
 from zenav.processes.estimator.core import EstimatorCore, checkpoint, odometry_covariances, resumed
@@ -73,7 +73,7 @@ class Shell:
             pose_cov, twist_cov = odometry_covariances(P)
             out.append((f"estimate/{mode}", messages.odometry(ns, *x, pose_cov=pose_cov,
                                                               twist_cov=twist_cov)))
-        if tick % LIVE_EVERY_TICKS == 0:
+        if live_log_due(tick):
             self._log(states)
         return out
 

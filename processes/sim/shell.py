@@ -27,8 +27,9 @@ from zenav.common.geometry import lidar_pose
 from zenav.common.protocol import messages
 from zenav.common.protocol.clock import DT_S, tick_to_ns
 from zenav.common.protocol.codec import TYPES, decode
-from zenav.common.protocol.topics import (CLOCK_HZ, LIVE_EVERY_TICKS, POSE_EVERY_TICKS, PROCESSES,
-                                          SCAN_PERIOD, SUPERVISOR, TOPICS, inputs_of, published_by)
+from zenav.common.protocol.topics import (CLOCK_HZ, PROCESSES,
+                                          SCAN_PERIOD, SUPERVISOR, TOPICS, inputs_of, live_log_due, pose_log_due,
+                                          published_by)
 from zenav.common.runtime.barrier import READY_PREFIX, mesh_barrier, wait_for_tokens
 from zenav.common.runtime.inbox import Inbox
 from zenav.common.runtime.loop import Context, open_context, write_stats
@@ -58,9 +59,9 @@ def _log_world(rerun, core: SimCore) -> None:
 
 def _log_tick(rerun, core: SimCore, frame: Frame) -> None:
     x, y, yaw = frame.ground_truth[:3]
-    if frame.tick % POSE_EVERY_TICKS == 0:
+    if pose_log_due(frame.tick):
         rerun.pose("world/robot", x, y, yaw)
-    if frame.tick % LIVE_EVERY_TICKS == 0:
+    if live_log_due(frame.tick):
         rerun.trail("ground_truth", x, y, radius=0.05)
     if frame.scan is not None:
         hit = np.isfinite(frame.scan)
