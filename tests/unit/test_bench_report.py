@@ -20,6 +20,20 @@ def test_targets_say_by_how_much_a_target_is_missed():
     assert t["mapper per-scan cost"]["met"]
 
 
+def test_the_second_marks_are_judged_in_the_same_run():
+    res = {"pipeline": {"record": {"steady_rtf": {"median": 4.0}, "sim_tick_latency_p99_ms": {"median": 8.5},
+                                   "summed_peak_rss_mb": {"median": 950.0}, "peak_summed_pss_mb": {"median": 500.0}},
+                        "share_of_ceiling": 0.32},
+           "work": {"rtf_bound_work_only": 10.0}}
+    t = {x["target"]: x for x in targets(res) if x["target"].startswith("second marks")}
+    assert t["second marks: share of the sim-alone ceiling"]["met"]
+    work = t["second marks: share of the work-only bound"]
+    assert work["measured"] == pytest.approx(0.4) and work["factor_short"] == pytest.approx(1.5)
+    assert not t["second marks: tick latency p99, sim-measured (ms)"]["met"]
+    assert not t["second marks: memory of all processes with recording, summed peak RSS (MB)"]["met"]
+    assert t["second marks: memory of all processes with recording, peak summed PSS (MB)"]["met"]
+
+
 def test_the_wait_lines_name_what_each_process_waited_on_longest():
     from zenav.processes.tools.bench.report import _wait_lines
 

@@ -13,6 +13,12 @@ TARGET_RTF = 20.0
 TARGET_SHARE = 0.5
 TARGET_TICK_P99_MS = 5.0
 TARGET_MAP_GROWTH = 2.0
+# the lockstep pipeline's second round of marks: shares measured in the same bench run, the p99 by
+# the sim's clock, the memory of all processes with recording
+TARGET_SHARE_2 = 0.30
+TARGET_WORK_SHARE = 0.60
+TARGET_TICK_P99_MS_2 = 8.0
+TARGET_MEMORY_MB = 800.0
 
 
 def machine() -> dict:
@@ -52,6 +58,16 @@ def targets(res: dict) -> list[dict]:
     sim_own = get(rec, "sim_tick_latency_p99_ms", "median")  # the sim's own clock when it recorded one
     add(f"tick latency p99, {'sim-measured' if sim_own is not None else 'observer'} (ms)",
         sim_own if sim_own is not None else get(rec, "tick_latency_p99_ms", "median"), TARGET_TICK_P99_MS, False)
+    add("second marks: share of the sim-alone ceiling", get(res, "pipeline", "share_of_ceiling"), TARGET_SHARE_2)
+    bound = get(res, "work", "rtf_bound_work_only")
+    add("second marks: share of the work-only bound", rtf / bound if rtf and bound else None, TARGET_WORK_SHARE)
+    add(f"second marks: tick latency p99, {'sim-measured' if sim_own is not None else 'observer'} (ms)",
+        sim_own if sim_own is not None else get(rec, "tick_latency_p99_ms", "median"), TARGET_TICK_P99_MS_2, False)
+    # summed RSS counts the shared libraries once in every process; the summed PSS once in all
+    add("second marks: memory of all processes with recording, summed peak RSS (MB)",
+        get(rec, "summed_peak_rss_mb", "median"), TARGET_MEMORY_MB, False)
+    add("second marks: memory of all processes with recording, peak summed PSS (MB)",
+        get(rec, "peak_summed_pss_mb", "median"), TARGET_MEMORY_MB, False)
     growth = get(res, "ops", "mapper_growth_ms") or {}
     key = next((k for k in growth if k.startswith("growth_area")), None)
     add("mapper per-scan cost, 200 m over 40 m map (x)", get(growth, key, "median") if key else None,
