@@ -51,6 +51,24 @@ def process_command(name: str, scenario: str, connect: str, drive_with: str, out
     return cmd
 
 
+def autogroup_nice(nice: int) -> None:
+    """The niceness of this process's autogroup (the kernel's scheduling group of a session): a
+    child started in a session of its own (start_new_session) is alone in its group, and where
+    autogroups are on (kernel.sched_autogroup_enabled) the CPU is shared between groups by the
+    group's niceness, the process's own only ranking its threads (sched(7)); os.nice alone then
+    leaves it as it was against the other processes. No autogroups, nothing to do."""
+    try:
+        fd = os.open("/proc/self/autogroup", os.O_WRONLY)
+    except OSError:
+        return
+    try:
+        os.write(fd, str(nice).encode())
+    except OSError:
+        pass  # a niceness this user may not set: the process's own still ranks its threads
+    finally:
+        os.close(fd)
+
+
 def die_with_parent() -> None:
     """In the child before exec: SIGINT when the parent dies, so the child finishes its recording."""
     _LIBC.prctl(PR_SET_PDEATHSIG, signal.SIGINT)
@@ -67,8 +85,9 @@ def start(cmd: list[str], logf, nice: int = 0) -> subprocess.Popen:
         die_with_parent()
         if nice:
             os.nice(nice)
+            autogroup_nice(nice)
 
-    # preexec_fn in a threaded parent: child() takes no lock, it only makes two system calls
+    # preexec_fn in a threaded parent: child() takes no lock, it only makes system calls
     return subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, start_new_session=True, env=env,
                             preexec_fn=child)  # noqa: PLW1509
 
