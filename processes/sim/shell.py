@@ -27,9 +27,8 @@ from zenav.common.geometry import lidar_pose
 from zenav.common.protocol import messages
 from zenav.common.protocol.clock import DT_S, tick_to_ns
 from zenav.common.protocol.codec import TYPES, decode
-from zenav.common.protocol.topics import (CLOCK_HZ, PROCESSES,
-                                          SCAN_PERIOD, SUPERVISOR, TOPICS, inputs_of, live_log_due, pose_log_due,
-                                          published_by)
+from zenav.common.protocol.topics import (CLOCK_HZ, PROCESSES, SCAN_PERIOD, SUPERVISOR, TOPICS, inputs_of,
+                                          live_log_due, pose_log_due, published_by)
 from zenav.common.runtime.barrier import READY_PREFIX, mesh_barrier, wait_for_tokens
 from zenav.common.runtime.inbox import Inbox
 from zenav.common.runtime.loop import Context, open_context, write_stats
