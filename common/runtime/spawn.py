@@ -51,20 +51,32 @@ def process_command(name: str, scenario: str, connect: str, drive_with: str, out
     return cmd
 
 
+AUTOGROUP_TRIES = 20  # 50 ms apart
+
+
 def autogroup_nice(nice: int) -> None:
     """The niceness of this process's autogroup (the kernel's scheduling group of a session): a
     child started in a session of its own (start_new_session) is alone in its group, and where
     autogroups are on (kernel.sched_autogroup_enabled) the CPU is shared between groups by the
     group's niceness, the process's own only ranking its threads (sched(7)); os.nice alone then
-    leaves it as it was against the other processes. No autogroups, nothing to do."""
+    leaves it as it was against the other processes. No autogroups, nothing to do.
+
+    Without CAP_SYS_ADMIN the kernel takes one such write a tenth of a second, machine-wide
+    (EAGAIN otherwise): the supervisor starts four processes at once, so a refused write is tried
+    again for up to a second."""
     try:
         fd = os.open("/proc/self/autogroup", os.O_WRONLY)
     except OSError:
         return
     try:
-        os.write(fd, str(nice).encode())
-    except OSError:
-        pass  # a niceness this user may not set: the process's own still ranks its threads
+        for _ in range(AUTOGROUP_TRIES):
+            try:
+                os.write(fd, str(nice).encode())
+                return
+            except BlockingIOError:  # EAGAIN: another group's niceness was set just now
+                time.sleep(0.05)
+            except OSError:
+                return  # a niceness this user may not set: the process's own still ranks its threads
     finally:
         os.close(fd)
 

@@ -36,3 +36,36 @@ def test_a_child_started_without_a_niceness_keeps_its_groups_default(tmp_path):
     own, group = log.read_text().split()
     assert int(own) == os.nice(0)
     assert group in ("0", "none")
+
+
+def test_four_children_started_at_once_all_get_the_groups_niceness(tmp_path):
+    # as the supervisor starts the processes that follow the sim's clock under --realtime
+    logs = [tmp_path / f"child{i}.log" for i in range(4)]
+    procs = []
+    for log in logs:
+        with open(log, "w") as f:
+            procs.append(start([sys.executable, "-c", PROBE], f, nice=5))
+    assert all(p.wait(30) == 0 for p in procs)
+    groups = {log.read_text().split()[1] for log in logs}
+    assert groups == ({"5"} if Path("/proc/self/autogroup").exists() else {"none"})
+
+
+def test_a_write_the_kernel_refuses_for_now_is_tried_again(monkeypatch):
+    # without CAP_SYS_ADMIN the kernel takes one autogroup write a tenth of a second (EAGAIN)
+    from zenav.common.runtime import spawn
+
+    written, refusals = [], [2]
+
+    def write(fd, data):
+        if refusals[0]:
+            refusals[0] -= 1
+            raise BlockingIOError(11, "Resource temporarily unavailable")
+        written.append(data)
+        return len(data)
+
+    monkeypatch.setattr(spawn.os, "open", lambda path, flags: 99)  # no real group is touched
+    monkeypatch.setattr(spawn.os, "write", write)
+    monkeypatch.setattr(spawn.os, "close", lambda fd: None)
+    monkeypatch.setattr(spawn.time, "sleep", lambda s: None)
+    spawn.autogroup_nice(5)
+    assert written == [b"5"]
