@@ -56,13 +56,13 @@ def targets(res: dict) -> list[dict]:
     add("pipeline share of the sim-alone ceiling", get(res, "pipeline", "share_of_ceiling"), TARGET_SHARE)
     rec = get(res, "pipeline", "record") or {}
     sim_own = get(rec, "sim_tick_latency_p99_ms", "median")  # the sim's own clock when it recorded one
-    add(f"tick latency p99, {'sim-measured' if sim_own is not None else 'observer'} (ms)",
-        sim_own if sim_own is not None else get(rec, "tick_latency_p99_ms", "median"), TARGET_TICK_P99_MS, False)
+    p99 = sim_own if sim_own is not None else get(rec, "tick_latency_p99_ms", "median")
+    p99_name = f"tick latency p99, {'sim-measured' if sim_own is not None else 'observer'} (ms)"
+    add(p99_name, p99, TARGET_TICK_P99_MS, False)
     add("second marks: share of the sim-alone ceiling", get(res, "pipeline", "share_of_ceiling"), TARGET_SHARE_2)
     bound = get(res, "work", "rtf_bound_work_only")
     add("second marks: share of the work-only bound", rtf / bound if rtf and bound else None, TARGET_WORK_SHARE)
-    add(f"second marks: tick latency p99, {'sim-measured' if sim_own is not None else 'observer'} (ms)",
-        sim_own if sim_own is not None else get(rec, "tick_latency_p99_ms", "median"), TARGET_TICK_P99_MS_2, False)
+    add(f"second marks: {p99_name}", p99, TARGET_TICK_P99_MS_2, False)
     # summed RSS counts the shared libraries once in every process; the summed PSS once in all
     add("second marks: memory of all processes with recording, summed peak RSS (MB)",
         get(rec, "summed_peak_rss_mb", "median"), TARGET_MEMORY_MB, False)
