@@ -14,6 +14,7 @@ and each of its publishers and subscriptions. zenav's own health tokens stay bes
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Callable, Iterable
 
@@ -26,6 +27,13 @@ from zenav.common.protocol.codec import attachment, peek_stamp_ns
 from zenav.common.protocol.topics import DEFAULT_NAMESPACE, Substream, substreams, topic
 
 HEALTH_PREFIX = "health"
+# zenoh's async runtimes (rx, tx, acc, net, app: six worker threads by default) handed over to one
+# (zenoh-runtime's RON syntax); read once, when a process opens its first session. On the 2-core
+# build machine a delivery then costs ~75 instead of ~110 us of the receiver's CPU, and with the
+# inbox's callbacks on that thread (Bus.subscribe inline) lockstep ran 16 % faster
+# (docs/benchmarks.md)
+ONE_RUNTIME = "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app))"
+RUNTIME_ENV = "ZENOH_RUNTIME"
 
 
 def session_config(connect: Iterable[str] = (), listen: Iterable[str] = (), link=None,
@@ -123,11 +131,18 @@ class Bus:
         """`router`: an rmw_zenoh router's endpoint (`--ros2`), connected to besides `connect`;
         `shared_memory`: see session_config."""
         connect = list(connect) + ([router] if router else [])
+        if not os.environ.get(RUNTIME_ENV):  # an empty value makes zenoh panic; a user's own is kept
+            os.environ[RUNTIME_ENV] = ONE_RUNTIME
         try:
             session = zenoh.open(session_config(connect, listen, link, shared_memory))
         except zenoh.ZError as exc:
             raise BusError(f"cannot open zenoh session (listen {list(listen) or 'ephemeral'}): {exc}; "
                            "pick a free port or another --listen endpoint") from exc
+        except BaseException as exc:  # pyo3's PanicException: zenoh could not read ZENOH_RUNTIME
+            if type(exc).__name__ != "PanicException":
+                raise
+            raise BusError(f"zenoh could not start its runtime ({RUNTIME_ENV}={os.environ[RUNTIME_ENV]!r}): "
+                           f"{str(exc).splitlines()[0][:200]}") from None
         bus = cls(session, namespace, node, domain_id)
         if connect and not bus._wait_for_any_peer(connect_timeout_s):
             session.close()
@@ -179,10 +194,15 @@ class Bus:
         return pub
 
     def subscribe(self, topic_name: str, callback: Callable[[bytes], None],
-                  substream: Substream | None = None) -> None:
-        """Call `callback(payload_bytes)` on zenoh's thread for every sample on the topic (on
-        `substream` of it: only the ticks that carries, and re-sent samples). Samples are counted
-        by topic (`deliveries`); the graph token names the topic either way."""
+                  substream: Substream | None = None, inline: bool = False) -> None:
+        """Call `callback(payload_bytes)` for every sample on the topic (on `substream` of it: only
+        the ticks that carries, and re-sent samples). Samples are counted by topic (`deliveries`);
+        the graph token names the topic either way.
+
+        By default the callback runs on a Python thread of its own, which zenoh hands each sample
+        to. `inline`: on zenoh's network thread itself, one thread wake-up fewer per sample, for a
+        callback that returns quickly and calls no zenoh operation (it holds up the process's
+        network I/O while it runs): the inboxes, which decode and store."""
         topic(topic_name)
         key = self.wire_key(topic_name) + ("" if substream is None else f"/{substream.chunk}")
         count = self._delivered.setdefault(topic_name, [0])
@@ -191,7 +211,8 @@ class Bus:
             count[0] += 1
             callback(sample.payload.to_bytes())
 
-        self._keep.append(self.session.declare_subscriber(key, on_sample))
+        handler = zenoh.handlers.Callback(on_sample, indirect=False) if inline else on_sample
+        self._keep.append(self.session.declare_subscriber(key, handler))
         self._endpoint(ros2.SUBSCRIPTION, topic_name)
 
     def deliveries(self) -> dict[str, int]:

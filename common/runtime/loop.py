@@ -128,7 +128,7 @@ def run_process(name: str, doc: str, make_shell, argv=None) -> int:
         outbox = Outbox(ctx.bus, [t for t in TOPICS if TOPICS[t].publisher == name] + ["events"], mcap)
         for topic_name in {i.topic for i in inputs}:
             ctx.bus.subscribe(topic_name, inbox.callback(topic_name),
-                              subscription(name, inputs, topic_name, realtime, ctx.args.external))
+                              subscription(name, inputs, topic_name, realtime, ctx.args.external), inline=True)
         stop_on_shutdown_event(ctx.bus, stop, ctx.log)
         if not mesh_barrier(ctx.bus, name, stop, 30.0, ctx.log):
             return 1

@@ -125,7 +125,7 @@ def _run(ctx: Context, mcap, stop: threading.Event) -> int:
     outbox = Outbox(ctx.bus, [t.name for t in published_by("sim")], mcap)
     commands = Inbox("sim", inputs_of("sim"), ctx.args.realtime, ctx.drops)
     commands.start_at(0)
-    ctx.bus.subscribe("cmd_vel", commands.callback("cmd_vel"))
+    ctx.bus.subscribe("cmd_vel", commands.callback("cmd_vel"), inline=True)
     goal_seen = _subscribe_goal(ctx)
     stop_on_shutdown_event(ctx.bus, stop, ctx.log)
     _log_world(ctx.rerun, core)

@@ -36,7 +36,11 @@ class Monitor:
         self.ended = threading.Event()
         self.events: list[dict] = []
         self.goal_index = 0  # the goal the robot is driving to, from the controller's waypoint events
-        self.gt: tuple[int, np.ndarray] | None = None
+        # ground truth comes 60 times a second and is read about once: the newest payload is
+        # kept, and decoded when asked for (gt), under a lock of its own (gt is read under `lock`)
+        self._gt_lock = threading.Lock()
+        self._gt: tuple[int, np.ndarray] | None = None
+        self._gt_raw: bytes | None = None
         self.drops = drops
         self.alive: set[str] = set()
         self.ready: set[str] = set()
@@ -57,14 +61,22 @@ class Monitor:
             self.ended.set()
 
     def on_gt(self, raw: bytes) -> None:
-        try:
-            msg = decode(raw, TOPICS["ground_truth/odom"].msgtype)
-            state = messages.odometry_state(msg)
-        except (CodecError, MessageRejected) as exc:
-            self.drops.drop("ground_truth/odom", str(exc))
-            return
-        with self.lock:
-            self.gt = (messages.stamp_ns(msg), state)
+        with self._gt_lock:
+            self._gt_raw = raw
+
+    @property
+    def gt(self) -> tuple[int, np.ndarray] | None:
+        """(stamp ns, odometry state) of the newest ground truth heard (of the last that decoded,
+        when that one does not), or None."""
+        with self._gt_lock:
+            raw, self._gt_raw = self._gt_raw, None
+            if raw is not None:
+                try:
+                    msg = decode(raw, TOPICS["ground_truth/odom"].msgtype)
+                    self._gt = (messages.stamp_ns(msg), messages.odometry_state(msg))
+                except (CodecError, MessageRejected) as exc:  # the one before it stands
+                    self.drops.drop("ground_truth/odom", str(exc))
+            return self._gt
 
     def on_ready(self, name: str, ready: bool) -> None:
         with self.lock:

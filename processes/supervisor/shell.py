@@ -158,7 +158,7 @@ class Supervisor:
         on_stop_signals(self.interrupted, self.stop)
         self.monitor = monitor = Monitor(RateLimitedLog(self.log))
         self.bus.subscribe("events", monitor.on_event)
-        self.bus.subscribe("ground_truth/odom", monitor.on_gt)
+        self.bus.subscribe("ground_truth/odom", monitor.on_gt, inline=True)
         self.bus.watch_alive(monitor.on_alive)
         self.goal_pub = self.bus.publisher("goal_pose")
         self.restarts = Restarts(self.procs, self._spawn,

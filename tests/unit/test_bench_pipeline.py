@@ -13,7 +13,7 @@ class FakeBus:
     def __init__(self):
         self.callbacks = {}
 
-    def subscribe(self, name, callback):
+    def subscribe(self, name, callback, inline=False):
         self.callbacks[name] = callback
 
 

@@ -106,6 +106,23 @@ def test_garbage_on_events_is_counted_and_dropped():
     assert drops.keys == ["events"] and monitor.events == []
 
 
+def gt(tick: int, x: float) -> bytes:
+    return encode(messages.odometry(tick * 10**9 // 60, x, 0.0, 0.0, 0.0, 0.0), TOPICS["ground_truth/odom"].msgtype)
+
+
+def test_ground_truth_is_the_newest_heard_and_garbage_leaves_the_last_that_decoded():
+    drops = Drops()
+    monitor = Monitor(drops)
+    assert monitor.gt is None
+    monitor.on_gt(gt(1, 1.0))
+    monitor.on_gt(gt(2, 2.0))
+    assert monitor.gt[1][0] == 2.0 and monitor.gt[0] == 2 * 10**9 // 60
+    monitor.on_gt(b"\x00garbage")
+    assert monitor.gt[1][0] == 2.0 and drops.keys == ["ground_truth/odom"]
+    with monitor.lock:  # read under the monitor's lock, as the summary does
+        assert monitor.gt[1][0] == 2.0
+
+
 def test_a_vanished_token_is_reported_once_and_only_after_it_was_alive():
     monitor = Monitor(Drops())
     monitor.on_alive("mapper", False)

@@ -191,7 +191,7 @@ class EchoPeer:
         outbox = Outbox(b, list(SIM_TOPICS), NullMcap())
         commands = Inbox("sim", inputs_of("sim"), False, RateLimitedLog(setup_logging("bench")))
         commands.start_at(0)
-        b.subscribe("cmd_vel", commands.callback("cmd_vel"))
+        b.subscribe("cmd_vel", commands.callback("cmd_vel"), inline=True)  # as the sim's own
         wait_until_matched(list(outbox._pubs.values()), 10.0)
         stale = 0
         cpu0 = time.process_time()

@@ -35,8 +35,8 @@ class TickObserver:
         self.clock: dict[int, float] = {}
         self.cmd: dict[int, float] = {}
         self.lock = threading.Lock()
-        bus.subscribe("clock", self._on("clock", self.clock))
-        bus.subscribe("cmd_vel", self._on("cmd_vel", self.cmd))
+        bus.subscribe("clock", self._on("clock", self.clock), inline=True)
+        bus.subscribe("cmd_vel", self._on("cmd_vel", self.cmd), inline=True)
 
     def _on(self, name: str, into: dict):
         msgtype = TOPICS[name].msgtype

@@ -63,8 +63,9 @@ def pss_mb(pid: int) -> float:
 
 def thread_cpu(pid: int) -> dict[str, float]:
     """CPU seconds by thread group: the Python main thread, the other Python threads (zenoh's
-    subscriber callbacks run on them), and native threads by name without their number (zenoh's
-    tx-/rx-/acc-, Rerun's batcher and writer)."""
+    subscriber callbacks that are not inline run on them), and native threads by name without
+    their number (zenoh's app- runtime, which runs the inline callbacks too, and its tx-/rx-/acc-
+    where ZENOH_RUNTIME keeps them apart; Rerun's batcher and writer)."""
     out: dict[str, float] = defaultdict(float)
     for task in Path(f"/proc/{pid}/task").glob("*"):
         try:
@@ -76,7 +77,7 @@ def thread_cpu(pid: int) -> dict[str, float]:
         if task.name == str(pid):
             group = "python main thread"
         elif comm == "python" or comm.startswith("python"):
-            group = "python other threads (zenoh callbacks, BLAS)"
+            group = "python other threads (indirect zenoh callbacks, BLAS)"
         else:
             group = re.sub(r"\d+$", "", comm)
         out[group] += (int(fields[11]) + int(fields[12])) / _clk_tck()
