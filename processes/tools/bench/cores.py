@@ -285,21 +285,27 @@ def sim_compute_rtf(ticks: int = 600) -> dict:
 
 
 class _Capture:
-    """Stands in for the sim's outbox: encodes what publish_frame hands it, sends nothing."""
+    """Stands in for the sim's outbox: encodes what publish_frame hands it and sends nothing;
+    given an MCAP sink, record() writes the tick's messages there as the outbox's does."""
 
-    def __init__(self):
+    def __init__(self, mcap=None):
         self.sent = []
+        self.mcap, self._tick = mcap, []
 
     def new_tick(self):
-        pass
+        self._tick = []
 
     def publish(self, name, msg, ns, defer=False):
         raw = encode(msg, TOPICS[name].msgtype)
         self.sent.append((name, raw))
+        self._tick.append((name, raw, ns))
         return raw
 
     def record(self):
-        pass
+        if self.mcap is not None:
+            for name, raw, ns in self._tick:
+                self.mcap.write(name, TOPICS[name].msgtype, raw, ns)
+        self._tick = []
 
 
 def _encode_frame(core, frame) -> list[tuple[str, bytes]]:

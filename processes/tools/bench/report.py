@@ -128,6 +128,11 @@ def _soak_and_work_lines(res: dict) -> list[str]:
                      + ("n/a" if w["pipeline_cpu_ms_per_tick"] is None else f"{w['pipeline_cpu_ms_per_tick']:.2f}")
                      + " ms (the rest: zenoh, wake-ups, the scheduler); the work alone allows "
                      + f"{w['rtf_bound_work_only']:.1f} x on {res['machine']['cores']} cores")
+        sim = (w.get("detail") or {}).get("sim")
+        if isinstance(sim, dict) and "step_ms" in sim:
+            lines.append("  sim, its own loop on the run's recorded commands: " + ", ".join(
+                f"{p.removesuffix('_ms')} {sim[p]:.2f}" for p in ("sense_ms", "messages_ms", "rerun_ms", "inputs_ms", "step_ms"))
+                + " (messages: encoded and written to MCAP)")
     return lines
 
 

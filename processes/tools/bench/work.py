@@ -1,6 +1,6 @@
 """Each process's own work, without the bus: a recorded run's inputs fed to each downstream
-process's shell through its real inbox callbacks, one process at a time on this thread, against
-the CPU the pipeline spent per sim tick."""
+process's shell through its real inbox callbacks, and the sim's own loop on the run's recorded
+commands, one process at a time on this thread, against the CPU the pipeline spent per sim tick."""
 
 from __future__ import annotations
 
@@ -34,6 +34,7 @@ def process_work_ms(run: Path) -> dict:
         (tmp / "scenario.toml").write_text(rec.scenario_toml())
         for name in WORK_PROCESSES:
             out[name] = _one_process_work(name, tmp, topics, last)
+        out["sim"] = _sim_work(tmp, topics, last)
     out["ticks"] = last + 1
     return out
 
@@ -99,9 +100,67 @@ def _one_process_work(name: str, tmp: Path, topics: dict, last: int) -> dict:
             "total_ms": 1e3 * (t_in + t_tick + t_out) / n}
 
 
+def _sim_work(tmp: Path, topics: dict, last: int) -> dict:
+    """Ticks 0..last of the sim's own loop on the run's recorded commands, no bus: sensing, the
+    tick's messages encoded and written to MCAP, its Rerun logs, each recorded cmd_vel through its
+    inbox callback, and the step (the same trajectory as the run's: same seed, same commands).
+    CPU ms per tick of each part."""
+    import logging
+
+    import numpy as np
+
+    from zenav.common.protocol import messages
+    from zenav.common.protocol.topics import inputs_of
+    from zenav.common.recording.sinks import McapSink, RerunSink
+    from zenav.common.runtime.inbox import Inbox
+    from zenav.common.runtime.logs import RateLimitedLog
+    from zenav.common.scenario.load import load
+    from zenav.processes.sim.core import SimCore, watchdog_command
+    from zenav.processes.sim.shell import _log_tick, publish_frame
+    from zenav.processes.tools.bench.cores import _Capture
+
+    sc = load(str(tmp / "scenario.toml"))
+    core = SimCore(sc, np.random.default_rng(sc.seed))
+    rerun, mcap = RerunSink(tmp / "sim.rrd", "bench"), McapSink(tmp / "sim.mcap")
+    outbox = _Capture(mcap)
+    log = logging.getLogger("bench.sim")
+    log.setLevel(logging.ERROR)
+    commands = Inbox("sim", inputs_of("sim"), False, RateLimitedLog(log))
+    commands.start_at(0)
+    on_cmd = commands.callback("cmd_vel")
+    recorded = topics.get("cmd_vel", {})
+    t = dict.fromkeys(("sense", "messages", "rerun", "inputs", "step"), 0.0)
+    for k in range(last + 1):
+        c0 = cpu_clock()
+        frame = core.sense(with_scan=TOPICS["scan"].due(k))
+        c1 = cpu_clock()
+        publish_frame(outbox, core, frame)
+        outbox.sent.clear()
+        c2 = cpu_clock()
+        rerun.set_tick(k)
+        _log_tick(rerun, core, frame)
+        c3 = cpu_clock()
+        for raw in recorded.get(k, ()):
+            on_cmd(raw)
+        got = commands.take(k, 0.0)
+        cmd = messages.twist_vw(got["cmd_vel"]) if got else watchdog_command(core.drive.v, sc.robot)
+        c4 = cpu_clock()
+        core.step(*cmd)
+        c5 = cpu_clock()
+        for part, dt in zip(t, (c1 - c0, c2 - c1, c3 - c2, c4 - c3, c5 - c4)):
+            t[part] += dt
+    mcap.close()
+    rerun.close()
+    n = last + 1
+    out = {f"{part}_ms": 1e3 * v / n for part, v in t.items()}
+    out["total_ms"] = sum(out.values())
+    return out
+
+
 def work_block(res: dict) -> dict | None:
-    """The processes' own work per sim tick (process_work_ms on the first recorded run, the sim's
-    from its compute-only figures) against what the pipeline spent per sim tick in CPU."""
+    """The processes' own work per sim tick (process_work_ms on the first recorded run; the sim's
+    from its compute-only figures where the run's work has none of its own) against what the
+    pipeline spent per sim tick in CPU."""
     runs = get(res, "pipeline", "record", "runs") or []
     work = runs[0].get("work") if runs else None
     if not isinstance(work, dict) or "error" in work:
@@ -111,7 +170,7 @@ def work_block(res: dict) -> dict | None:
     if isinstance(sim_us, dict) and "step_us" in sim_us:
         sim_ms = sum(sim_us[k]["median"] for k in ("sense_us", "step_us", "messages_us")) / 1e3
     per = {n: v["total_ms"] for n, v in work.items() if isinstance(v, dict)}
-    if sim_ms is not None:
+    if "sim" not in per and sim_ms is not None:  # a recording without the sim's own replay
         per["sim"] = sim_ms
     cpu = get(res, "pipeline", "record", "cpu_s_per_sim_s_all", "median")
     spent = cpu * 1e3 / CLOCK_HZ if cpu else None
