@@ -22,8 +22,9 @@ Measures, each on this machine, and prints a table and writes JSON (default benc
   costmap, inflation, OMPL solve on `default`; the mapper's growth with map size and beam count
   (cores.mapper_update_cost, map_publish_cost) in wall time.
 - each process's own work (`work`): the first recorded pipeline run's inputs fed to each downstream
-  process's shell through its real inbox callbacks, one process at a time, no bus (process_work_ms),
-  against the CPU the pipeline spent per sim tick: what the robotics costs, and what the rest is.
+  process's shell through its real inbox callbacks, and the sim's own loop on the run's recorded
+  commands, one process at a time, no bus (process_work_ms), against the CPU the pipeline spent
+  per sim tick: what the robotics and its recording cost, and what the rest is.
 Cheap figures are repeated (--repeats), pipeline runs too (--pipeline-repeats, default 3), and
 reported as min/median/max over repeats. With --profile,
 one more recorded pipeline run is sampled by py-spy per process during the ticking phase; the
