@@ -20,18 +20,19 @@ from collections.abc import Callable, Iterable
 
 import zenoh
 
-from zenav.common.errors import BusError
+from zenav.common.errors import BusError, ConfigError
 from zenav.common.protocol import ros2
 from zenav.common.protocol.clock import ns_to_tick
 from zenav.common.protocol.codec import attachment, peek_stamp_ns
 from zenav.common.protocol.topics import DEFAULT_NAMESPACE, Substream, substreams, topic
 
 HEALTH_PREFIX = "health"
-# zenoh's async runtimes (rx, tx, acc, net, app: six worker threads by default) handed over to one
-# (zenoh-runtime's RON syntax); read once, when a process opens its first session. On the 2-core
-# build machine a delivery then costs ~75 instead of ~110 us of the receiver's CPU, and with the
-# inbox's callbacks on that thread (Bus.subscribe inline) lockstep ran 16 % faster
-# (docs/benchmarks.md)
+# zenoh's async runtimes (rx, tx, acc, net, app: six worker threads) handed over to one
+# (zenoh-runtime's RON syntax). On the 2-core build machine a delivery cost the receiver ~107
+# instead of ~140 us of CPU, and with the inboxes' callbacks inline on that thread lockstep ran
+# 9-16 % faster; with tx kept apart, most of that gain was lost (docs/benchmarks.md). Not for a
+# router: a forward that waits for room in a send queue then waits for its own thread, and a
+# burst reached the far client a few samples at a time (tests/integration/test_router.py).
 ONE_RUNTIME = "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app))"
 RUNTIME_ENV = "ZENOH_RUNTIME"
 
@@ -62,6 +63,30 @@ def _host_of(endpoint: str) -> str:
     # tcp/127.0.0.1:7447 -> 127.0.0.1 ; tcp/[::1]:7447 -> [::1]
     addr = endpoint.split("/", 1)[-1]
     return addr.rsplit(":", 1)[0]
+
+
+def _zenoh_open(conf: zenoh.Config, one_runtime: bool) -> zenoh.Session:
+    """zenoh.open with this process's runtimes. zenoh reads ZENOH_RUNTIME once, when the process's
+    first session opens; ours is set for that call only, so the processes this one starts choose
+    their own. A user's own value is kept; an empty one, which makes zenoh panic, is not."""
+    own = os.environ.get(RUNTIME_ENV)
+    if not own:
+        if one_runtime:
+            os.environ[RUNTIME_ENV] = ONE_RUNTIME
+        else:
+            os.environ.pop(RUNTIME_ENV, None)
+    try:
+        return zenoh.open(conf)
+    except BaseException as exc:  # pyo3's PanicException (not an Exception): zenoh could not read it
+        if type(exc).__name__ != "PanicException":
+            raise
+        raise ConfigError(f"{RUNTIME_ENV}={os.environ.get(RUNTIME_ENV)!r}: zenoh cannot start its runtimes with "
+                          f"it ({str(exc).splitlines()[0][:160]}); fix it or unset it") from None
+    finally:
+        if own is None:
+            os.environ.pop(RUNTIME_ENV, None)
+        else:
+            os.environ[RUNTIME_ENV] = own
 
 
 class Publisher:
@@ -127,22 +152,16 @@ class Bus:
     def open(cls, connect: Iterable[str] = (), listen: Iterable[str] = (),
              namespace: str = DEFAULT_NAMESPACE, connect_timeout_s: float = 5.0, node: str | None = None,
              domain_id: int = ros2.DEFAULT_DOMAIN_ID, router: str | None = None, link=None,
-             shared_memory: bool = False) -> Bus:
+             shared_memory: bool = False, one_runtime: bool = True) -> Bus:
         """`router`: an rmw_zenoh router's endpoint (`--ros2`), connected to besides `connect`;
-        `shared_memory`: see session_config."""
+        `shared_memory`: see session_config; `one_runtime`: ONE_RUNTIME, unless the user set
+        ZENOH_RUNTIME (a router opens with zenoh's own runtimes)."""
         connect = list(connect) + ([router] if router else [])
-        if not os.environ.get(RUNTIME_ENV):  # an empty value makes zenoh panic; a user's own is kept
-            os.environ[RUNTIME_ENV] = ONE_RUNTIME
         try:
-            session = zenoh.open(session_config(connect, listen, link, shared_memory))
+            session = _zenoh_open(session_config(connect, listen, link, shared_memory), one_runtime)
         except zenoh.ZError as exc:
             raise BusError(f"cannot open zenoh session (listen {list(listen) or 'ephemeral'}): {exc}; "
                            "pick a free port or another --listen endpoint") from exc
-        except BaseException as exc:  # pyo3's PanicException: zenoh could not read ZENOH_RUNTIME
-            if type(exc).__name__ != "PanicException":
-                raise
-            raise BusError(f"zenoh could not start its runtime ({RUNTIME_ENV}={os.environ[RUNTIME_ENV]!r}): "
-                           f"{str(exc).splitlines()[0][:200]}") from None
         bus = cls(session, namespace, node, domain_id)
         if connect and not bus._wait_for_any_peer(connect_timeout_s):
             session.close()

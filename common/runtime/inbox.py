@@ -94,7 +94,9 @@ class Inbox:
         # the plan and the costmap come again and again with only the stamp changed: such a
         # payload is not decoded (nor checked) again, the previous message is re-stamped
         repeats = topic_name != "clock"
-        last: list = [None, None]  # payload after the stamp, and its message
+        # (payload after the stamp, its message), replaced as one: a runtime of several threads
+        # (a user's ZENOH_RUNTIME) may run two of these callbacks at once
+        last: list = [(None, None)]
 
         def on_payload(raw: bytes) -> None:
             peeked = codec.peek_stamp_ns(raw)
@@ -102,8 +104,9 @@ class Inbox:
                 return  # lockstep: a tick this process does not handle (mapper, planner: 5 in 6)
             cacheable = repeats and peeked is not None and len(raw) > REPEAT_MIN_BYTES
             try:
-                if cacheable and raw[12:] == last[0]:
-                    msg = messages.restamped(last[1], peeked)
+                held_payload, held_msg = last[0]
+                if cacheable and raw[12:] == held_payload:
+                    msg = messages.restamped(held_msg, peeked)
                 else:
                     msg = decode(raw, msgtype)
                     bad = messages.non_finite_field(msg, msgtype)
@@ -111,7 +114,7 @@ class Inbox:
                         self.drops.drop(topic_name, f"non-finite {bad}")
                         return
                     if cacheable:
-                        last[0], last[1] = raw[12:], msg
+                        last[0] = (raw[12:], msg)
                 tick = ns_to_tick(messages.stamp_ns(msg))
             except (CodecError, MessageRejected, AttributeError, TypeError) as exc:
                 self.drops.drop(topic_name, str(exc))

@@ -10,6 +10,7 @@ made here: the shell prints it.
 from __future__ import annotations
 
 import threading
+from collections import deque
 from collections.abc import Callable
 
 import numpy as np
@@ -23,6 +24,7 @@ READY_TIMEOUT_S = 60.0  # [s] wall for every process to join the mesh and declar
 STOP_GRACE_S = 10.0  # [s] wall a process gets to finish its recording after SIGINT
 END_KINDS = ("collision", "arrived", "timeout")  # in this order: a collision outranks an arrival
 PROGRESS_EVERY_S = 1.0  # [s] wall between progress lines
+GT_KEPT = 8  # the newest ground-truth payloads kept for the next read of Monitor.gt
 
 
 class Monitor:
@@ -36,11 +38,12 @@ class Monitor:
         self.ended = threading.Event()
         self.events: list[dict] = []
         self.goal_index = 0  # the goal the robot is driving to, from the controller's waypoint events
-        # ground truth comes 60 times a second and is read about once: the newest payload is
-        # kept, and decoded when asked for (gt), under a lock of its own (gt is read under `lock`)
+        # ground truth comes 60 times a second and is read about once a second: the newest
+        # GT_KEPT payloads are kept (a subscription that keeps the last few) and decoded when asked
+        # for (gt), under a lock of its own (gt is read under `lock`)
         self._gt_lock = threading.Lock()
         self._gt: tuple[int, np.ndarray] | None = None
-        self._gt_raw: bytes | None = None
+        self._gt_raws: deque[bytes] = deque(maxlen=GT_KEPT)
         self.drops = drops
         self.alive: set[str] = set()
         self.ready: set[str] = set()
@@ -62,20 +65,22 @@ class Monitor:
 
     def on_gt(self, raw: bytes) -> None:
         with self._gt_lock:
-            self._gt_raw = raw
+            self._gt_raws.append(raw)
 
     @property
     def gt(self) -> tuple[int, np.ndarray] | None:
-        """(stamp ns, odometry state) of the newest ground truth heard (of the last that decoded,
-        when that one does not), or None."""
+        """(stamp ns, odometry state) of the newest ground truth kept that decodes (each one that
+        does not is counted and dropped), else the one found at the previous read, or None."""
         with self._gt_lock:
-            raw, self._gt_raw = self._gt_raw, None
-            if raw is not None:
+            while self._gt_raws:
+                raw = self._gt_raws.pop()
                 try:
                     msg = decode(raw, TOPICS["ground_truth/odom"].msgtype)
                     self._gt = (messages.stamp_ns(msg), messages.odometry_state(msg))
-                except (CodecError, MessageRejected) as exc:  # the one before it stands
+                except (CodecError, MessageRejected) as exc:
                     self.drops.drop("ground_truth/odom", str(exc))
+                    continue
+                self._gt_raws.clear()  # older than the one just decoded
             return self._gt
 
     def on_ready(self, name: str, ready: bool) -> None:
@@ -129,9 +134,11 @@ def watch(monitor: Monitor, restarts, stop: threading.Event, log, clock: Callabl
         restarts.respawn_due(now)
         restarts.rejoin(monitor.ready_among(restarts.awaiting_ready))
         now = clock()
-        if progress is not None and now - last_print > PROGRESS_EVERY_S and monitor.gt is not None:
-            last_print = now
-            progress(monitor.gt, now)
+        if progress is not None and now - last_print > PROGRESS_EVERY_S:
+            gt = monitor.gt
+            if gt is not None:
+                last_print = now
+                progress(gt, now)
     return "interrupted"
 
 

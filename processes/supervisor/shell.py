@@ -300,9 +300,10 @@ def _cut_short(out: Path, monitor: Monitor | None, log) -> list[dict]:
     run did, and where (its last message), logged and returned."""
     import shutil
 
-    if shutil.disk_usage(out).free >= DISK_LOW_BYTES or monitor is None or monitor.gt is None:
+    gt = None if monitor is None else monitor.gt
+    if shutil.disk_usage(out).free >= DISK_LOW_BYTES or gt is None:
         return []
-    end_s, cut = monitor.gt[0] / 1e9, []
+    end_s, cut = gt[0] / 1e9, []
     for path in sorted(out.glob("*.mcap")):
         if path.name == "supervisor.mcap":
             continue  # it holds the first goal, at tick 0

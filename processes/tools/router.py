@@ -41,7 +41,7 @@ def main(argv=None) -> int:
         check_domain_id(args.domain_id)
         link = Link(tls_files(args.tls_cert, args.tls_key, args.tls_ca, ROUTER), "router", args.namespace,
                     args.domain_id)
-        bus = Bus.open(listen=listen, namespace=args.namespace, link=link)
+        bus = Bus.open(listen=listen, namespace=args.namespace, link=link, one_runtime=False)
     except ZenavError as exc:
         print(f"zenav router: {exc}", file=sys.stderr)
         return 2

@@ -46,3 +46,56 @@ def test_a_run_whose_hosts_reach_each_other_only_through_a_router(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["reached_goal"] and summary["collisions"] == 0
     assert summary["process_stats"]["sim"]["ticks"] > 200, summary["process_stats"]["sim"]
+
+
+def test_the_router_forwards_every_sample_of_a_burst(tmp_path):
+    """The router keeps zenoh's own runtimes (Bus.open one_runtime=False): with its sending on the
+    same single thread as its receiving, a forward that waited for room in a send queue waited for
+    itself, and a burst from one client reached the other a few samples at a time."""
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    import zenoh
+
+    from zenav.common.runtime.spawn import free_port
+
+    port = free_port()
+    router = subprocess.Popen([sys.executable, *ROUTER, "--listen", f"tcp/127.0.0.1:{port}"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    sessions = []
+    try:
+        assert "listening on" in router.stderr.readline(), "the router did not start"
+
+        def client():
+            conf = zenoh.Config()
+            conf.insert_json5("mode", '"client"')
+            conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+            sessions.append(zenoh.open(conf))
+            return sessions[-1]
+
+        sender, receiver = client(), client()
+        got, done, n = [], threading.Event(), 3000
+
+        def on_sample(sample):
+            got.append(1)
+            if len(got) == n:
+                done.set()
+
+        sub = receiver.declare_subscriber("burst/x", on_sample)
+        pub = sender.declare_publisher("burst/x", congestion_control=zenoh.CongestionControl.BLOCK,
+                                       priority=zenoh.Priority.REAL_TIME, express=True)
+        deadline = time.monotonic() + 10
+        while not pub.matching_status.matching and time.monotonic() < deadline:
+            time.sleep(0.01)
+        for _ in range(n):
+            pub.put(bytes(200))
+        assert done.wait(20), f"{len(got)} of {n} samples came through the router"
+        sub.undeclare()
+        pub.undeclare()
+    finally:
+        for s in sessions:
+            s.close()
+        router.send_signal(2)
+        router.communicate(timeout=30)

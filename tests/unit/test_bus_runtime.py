@@ -1,5 +1,6 @@
-"""zenoh's runtimes handed over to one, and inline callbacks on its thread: what each process's
-Bus.open sets up (ZENOH_RUNTIME is read once per process, so each case runs in a fresh one)."""
+"""zenoh's receiving runtimes handed over to its application one, and inline callbacks on that
+thread: what each process's Bus.open sets up (ZENOH_RUNTIME is read once per process, so each
+case runs in a fresh one)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import textwrap
 OPEN_AND_REPORT = textwrap.dedent("""
     import os, threading, time
     from pathlib import Path
-    from zenav.common.errors import BusError
+    from zenav.common.errors import ZenavError
     from zenav.common.protocol import messages
     from zenav.common.protocol.codec import encode
     from zenav.common.protocol.topics import TOPICS
@@ -20,7 +21,7 @@ OPEN_AND_REPORT = textwrap.dedent("""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     try:
         bus = Bus.open(listen=[endpoint])
-    except BusError as exc:
+    except ZenavError as exc:
         print("error:", exc)
         raise SystemExit(2)
     peer = Bus.open(connect=[endpoint])  # a second session: its samples come over the loopback link
@@ -40,7 +41,7 @@ OPEN_AND_REPORT = textwrap.dedent("""
         time.sleep(0.01)
     names = sorted({Path(t, "comm").read_text().strip().rstrip("0123456789")
                     for t in Path("/proc/self/task").iterdir()})
-    print("runtime:", os.environ["ZENOH_RUNTIME"])
+    print("runtime after open:", os.environ.get("ZENOH_RUNTIME"))
     print("threads:", " ".join(names))
     print("inline:", heard.get("inline"))
     print("indirect:", heard.get("indirect"))
@@ -53,31 +54,29 @@ def _run(runtime: str | None):
     env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
     if runtime is not None:
         env["ZENOH_RUNTIME"] = runtime
-    p = subprocess.run([sys.executable, "-c", OPEN_AND_REPORT], env=env, capture_output=True, text=True, timeout=60)
+    p = subprocess.run([sys.executable, "-c", OPEN_AND_REPORT], env=env, capture_output=True, text=True, timeout=60, check=False)
     return p.returncode, dict(line.split(": ", 1) for line in p.stdout.splitlines() if ": " in line)
 
 
 def test_one_runtime_thread_runs_the_network_and_the_inline_callbacks():
-    from zenav.common.runtime.bus import ONE_RUNTIME
-
     rc, out = _run(None)
-    assert rc == 0 and out["runtime"] == ONE_RUNTIME
+    assert rc == 0, out
     threads = out["threads"].split()
-    assert "app-" in threads and not {"rx-", "tx-", "acc-", "net-"} & set(threads)
+    assert "app-" in threads and not {"rx-", "tx-", "acc-", "net-"} & set(threads)  # handed over to app
     assert out["inline"].startswith("app-")  # no hand-over to a Python thread
     assert not out["indirect"].startswith("app-")
+    # set for the first open only: what this process starts chooses its own
+    assert out["runtime after open"] == "None"
 
 
 def test_an_empty_value_gets_the_default_and_a_users_own_is_kept():
     rc, out = _run("")
-    from zenav.common.runtime.bus import ONE_RUNTIME
-
-    assert rc == 0 and out["runtime"] == ONE_RUNTIME
+    assert rc == 0 and not {"rx-", "acc-"} & set(out["threads"].split())
     own = "(rx: (worker_threads: 1))"
     rc, out = _run(own)
-    assert rc == 0 and out["runtime"] == own and {"rx-", "acc-"} <= set(out["threads"].split())
+    assert rc == 0 and out["runtime after open"] == own and {"rx-", "acc-"} <= set(out["threads"].split())
 
 
-def test_a_malformed_value_is_a_bus_error_not_a_crash():
+def test_a_malformed_value_is_a_config_error_not_a_crash():
     rc, out = _run("(bogus")
-    assert rc == 2 and out["error"].startswith("zenoh could not start its runtime (ZENOH_RUNTIME='(bogus')")
+    assert rc == 2 and out["error"].startswith("ZENOH_RUNTIME='(bogus': zenoh cannot start its runtimes")

@@ -110,17 +110,19 @@ def gt(tick: int, x: float) -> bytes:
     return encode(messages.odometry(tick * 10**9 // 60, x, 0.0, 0.0, 0.0, 0.0), TOPICS["ground_truth/odom"].msgtype)
 
 
-def test_ground_truth_is_the_newest_heard_and_garbage_leaves_the_last_that_decoded():
+def test_ground_truth_is_the_newest_that_decodes_and_garbage_is_counted():
     drops = Drops()
     monitor = Monitor(drops)
     assert monitor.gt is None
     monitor.on_gt(gt(1, 1.0))
     monitor.on_gt(gt(2, 2.0))
     assert monitor.gt[1][0] == 2.0 and monitor.gt[0] == 2 * 10**9 // 60
+    monitor.on_gt(gt(3, 3.0))
+    monitor.on_gt(b"\x00garbage")  # the newest does not decode: the one before it does
+    assert monitor.gt[1][0] == 3.0 and drops.keys == ["ground_truth/odom"]
     monitor.on_gt(b"\x00garbage")
-    assert monitor.gt[1][0] == 2.0 and drops.keys == ["ground_truth/odom"]
     with monitor.lock:  # read under the monitor's lock, as the summary does
-        assert monitor.gt[1][0] == 2.0
+        assert monitor.gt[1][0] == 3.0 and len(drops.keys) == 2
 
 
 def test_a_vanished_token_is_reported_once_and_only_after_it_was_alive():

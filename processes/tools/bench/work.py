@@ -11,7 +11,7 @@ from pathlib import Path
 from zenav.common.protocol.clock import CLOCK_HZ, DT_S, tick_to_ns
 from zenav.common.protocol.codec import encode
 from zenav.common.protocol.topics import TOPICS
-from zenav.processes.tools.bench.stats import cpu_clock, get
+from zenav.processes.tools.bench.stats import cpu_clock, get, safe
 
 WORK_PROCESSES = ("estimator", "mapper", "planner", "controller")
 
@@ -34,7 +34,7 @@ def process_work_ms(run: Path) -> dict:
         (tmp / "scenario.toml").write_text(rec.scenario_toml())
         for name in WORK_PROCESSES:
             out[name] = _one_process_work(name, tmp, topics, last)
-        out["sim"] = _sim_work(tmp, topics, last)
+        out["sim"] = safe(lambda: _sim_work(tmp, topics, last))  # the others' figures stand without it
     out["ticks"] = last + 1
     return out
 
@@ -169,7 +169,7 @@ def work_block(res: dict) -> dict | None:
     sim_ms = None
     if isinstance(sim_us, dict) and "step_us" in sim_us:
         sim_ms = sum(sim_us[k]["median"] for k in ("sense_us", "step_us", "messages_us")) / 1e3
-    per = {n: v["total_ms"] for n, v in work.items() if isinstance(v, dict)}
+    per = {n: v["total_ms"] for n, v in work.items() if isinstance(v, dict) and "total_ms" in v}
     if "sim" not in per and sim_ms is not None:  # a recording without the sim's own replay
         per["sim"] = sim_ms
     cpu = get(res, "pipeline", "record", "cpu_s_per_sim_s_all", "median")
