@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 import time
 from collections.abc import Callable, Iterable
 
@@ -65,28 +66,32 @@ def _host_of(endpoint: str) -> str:
     return addr.rsplit(":", 1)[0]
 
 
+_OPEN_LOCK = threading.Lock()  # the environment is the process's: two opens at once must not interleave
+
+
 def _zenoh_open(conf: zenoh.Config, one_runtime: bool) -> zenoh.Session:
     """zenoh.open with this process's runtimes. zenoh reads ZENOH_RUNTIME once, when the process's
     first session opens; ours is set for that call only, so the processes this one starts choose
     their own. A user's own value is kept; an empty one, which makes zenoh panic, is not."""
-    own = os.environ.get(RUNTIME_ENV)
-    if not own:
-        if one_runtime:
-            os.environ[RUNTIME_ENV] = ONE_RUNTIME
-        else:
-            os.environ.pop(RUNTIME_ENV, None)
-    try:
-        return zenoh.open(conf)
-    except BaseException as exc:  # pyo3's PanicException (not an Exception): zenoh could not read it
-        if type(exc).__name__ != "PanicException":
-            raise
-        raise ConfigError(f"{RUNTIME_ENV}={os.environ.get(RUNTIME_ENV)!r}: zenoh cannot start its runtimes with "
-                          f"it ({str(exc).splitlines()[0][:160]}); fix it or unset it") from None
-    finally:
-        if own is None:
-            os.environ.pop(RUNTIME_ENV, None)
-        else:
-            os.environ[RUNTIME_ENV] = own
+    with _OPEN_LOCK:
+        own = os.environ.get(RUNTIME_ENV)
+        if not own:
+            if one_runtime:
+                os.environ[RUNTIME_ENV] = ONE_RUNTIME
+            else:
+                os.environ.pop(RUNTIME_ENV, None)
+        try:
+            return zenoh.open(conf)
+        except BaseException as exc:  # pyo3's PanicException (not an Exception): zenoh could not read it
+            if type(exc).__name__ != "PanicException":
+                raise
+            raise ConfigError(f"{RUNTIME_ENV}={os.environ.get(RUNTIME_ENV)!r}: zenoh cannot start its runtimes "
+                              f"with it ({str(exc).splitlines()[0][:160]}); fix it or unset it") from None
+        finally:
+            if own is None:
+                os.environ.pop(RUNTIME_ENV, None)
+            else:
+                os.environ[RUNTIME_ENV] = own
 
 
 class Publisher:

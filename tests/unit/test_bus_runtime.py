@@ -80,3 +80,24 @@ def test_an_empty_value_gets_the_default_and_a_users_own_is_kept():
 def test_a_malformed_value_is_a_config_error_not_a_crash():
     rc, out = _run("(bogus")
     assert rc == 2 and out["error"].startswith("ZENOH_RUNTIME='(bogus': zenoh cannot start its runtimes")
+
+
+def test_opens_at_once_leave_the_environment_as_it_was():
+    """Bus.open on several threads at once: none takes another's setting for the user's own and
+    leaves it behind for what the process starts next (a router would inherit it)."""
+    code = textwrap.dedent("""
+        import os, threading
+        from zenav.common.runtime.bus import Bus
+        buses = []
+        threads = [threading.Thread(target=lambda: buses.append(Bus.open())) for _ in range(6)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        print("runtime after open:", os.environ.get("ZENOH_RUNTIME"))
+        for b in buses:
+            b.close()
+    """)
+    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60, check=False)
+    assert p.returncode == 0 and "runtime after open: None" in p.stdout, p.stdout + p.stderr
