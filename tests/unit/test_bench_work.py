@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from zenav.processes.tools.bench.work import process_work_ms, work_block
+from zenav.processes.tools.bench.work import SIM_WORK_PARTS, process_work_ms, work_block
 
 
 def test_process_work_replays_a_recording_through_each_process_shell():
@@ -17,7 +17,7 @@ def test_process_work_replays_a_recording_through_each_process_shell():
         assert w["on_tick_ms"] > 0 and w["inputs_ms"] > 0 and w["outputs_ms"] > 0, (name, w)
         assert math.isclose(w["total_ms"], w["inputs_ms"] + w["on_tick_ms"] + w["outputs_ms"])
     sim = work["sim"]  # the sim's own loop on the recorded commands, its recording included
-    parts = ("sense_ms", "messages_ms", "rerun_ms", "inputs_ms", "step_ms")
+    parts = [f"{p}_ms" for p in SIM_WORK_PARTS]
     assert all(sim[p] > 0 for p in parts), sim
     assert math.isclose(sim["total_ms"], sum(sim[p] for p in parts))
 

@@ -289,23 +289,21 @@ class _Capture:
     given an MCAP sink, record() writes the tick's messages there as the outbox's does."""
 
     def __init__(self, mcap=None):
-        self.sent = []
-        self.mcap, self._tick = mcap, []
+        self.sent, self.ns, self.mcap = [], 0, mcap
 
     def new_tick(self):
-        self._tick = []
+        self.sent = []
 
     def publish(self, name, msg, ns, defer=False):
         raw = encode(msg, TOPICS[name].msgtype)
         self.sent.append((name, raw))
-        self._tick.append((name, raw, ns))
+        self.ns = ns  # one tick's messages share its stamp
         return raw
 
     def record(self):
         if self.mcap is not None:
-            for name, raw, ns in self._tick:
-                self.mcap.write(name, TOPICS[name].msgtype, raw, ns)
-        self._tick = []
+            for name, raw in self.sent:
+                self.mcap.write(name, TOPICS[name].msgtype, raw, self.ns)
 
 
 def _encode_frame(core, frame) -> list[tuple[str, bytes]]:

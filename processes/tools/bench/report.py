@@ -8,6 +8,7 @@ import platform
 from pathlib import Path
 
 from zenav.processes.tools.bench.stats import get
+from zenav.processes.tools.bench.work import SIM_WORK_PARTS
 
 TARGET_RTF = 20.0
 TARGET_SHARE = 0.5
@@ -131,8 +132,7 @@ def _soak_and_work_lines(res: dict) -> list[str]:
         sim = (w.get("detail") or {}).get("sim")
         if isinstance(sim, dict) and "step_ms" in sim:
             lines.append("  sim, its own loop on the run's recorded commands: " + ", ".join(
-                f"{p.removesuffix('_ms')} {sim[p]:.2f}" for p in ("sense_ms", "messages_ms", "rerun_ms", "inputs_ms", "step_ms"))
-                + " (messages: encoded and written to MCAP)")
+                f"{p} {sim[f'{p}_ms']:.2f}" for p in SIM_WORK_PARTS) + " (messages: encoded and written to MCAP)")
     return lines
 
 

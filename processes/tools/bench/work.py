@@ -14,6 +14,7 @@ from zenav.common.protocol.topics import TOPICS
 from zenav.processes.tools.bench.stats import cpu_clock, get, safe
 
 WORK_PROCESSES = ("estimator", "mapper", "planner", "controller")
+SIM_WORK_PARTS = ("sense", "messages", "rerun", "inputs", "step")  # _sim_work's figures, in loop order
 
 
 def process_work_ms(run: Path) -> dict:
@@ -129,13 +130,12 @@ def _sim_work(tmp: Path, topics: dict, last: int) -> dict:
     commands.start_at(0)
     on_cmd = commands.callback("cmd_vel")
     recorded = topics.get("cmd_vel", {})
-    t = dict.fromkeys(("sense", "messages", "rerun", "inputs", "step"), 0.0)
+    t = dict.fromkeys(SIM_WORK_PARTS, 0.0)
     for k in range(last + 1):
         c0 = cpu_clock()
         frame = core.sense(with_scan=TOPICS["scan"].due(k))
         c1 = cpu_clock()
         publish_frame(outbox, core, frame)
-        outbox.sent.clear()
         c2 = cpu_clock()
         rerun.set_tick(k)
         _log_tick(rerun, core, frame)
